@@ -186,7 +186,8 @@ class Cell:
         self._rendered: dict[int, FloatArray] = {}
         self._ft_recorded_until = -math.inf
 
-        self.snapshot: ContactSnapshot = self.contact.snapshot()
+        self._distal_mass = scenario.contact.distal_mass_kg
+        self._snapshot: ContactSnapshot | None = None
         self.seated_since: float | None = None
         self.onset_s: float | None = None
         self.outcome: RunOutcome | None = None
@@ -225,20 +226,28 @@ class Cell:
         """Advance controller, contact and F/T sensor through every cycle ending by *tick*."""
         ctl, contact, ft = self.controller, self.contact, self.ft
         target_cycle = tick // self.cycle_ticks
+        if ctl.cycle >= target_cycle:
+            return
+        mass = self._distal_mass
         while ctl.cycle < target_cycle:
             ctl.step_cycle()
             t = ctl.time_s
             contact.add_flange_knot(t, ctl.position)
             contact.advance_to(t)
-            snap = contact.snapshot()
-            force = snap.contact_force
-            moment = snap.contact_moment
+            force, moment, inertial = contact.loads()
             # task frame -> sensor (tool) frame: R^T v with R = diag(1, -1, -1)
             wrench = (force[0], -force[1], -force[2], moment[0], -moment[1], -moment[2])
-            mass = self.scenario.contact.distal_mass_kg
-            accel = tuple(f / mass for f in snap.inertial_force)
+            accel = (inertial[0] / mass, inertial[1] / mass, inertial[2] / mass)
             ft.update(t, wrench, TOOL_ROTATION, accel)
-            self.snapshot = snap
+        self._snapshot = None
+
+    @property
+    def snapshot(self) -> ContactSnapshot:
+        """The contact model's snapshot at the plant's current state (built when asked)."""
+        snap = self._snapshot
+        if snap is None:
+            snap = self._snapshot = self.contact.snapshot()
+        return snap
 
     # -- processes -----------------------------------------------------------------------
 

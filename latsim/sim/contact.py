@@ -46,7 +46,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Final, final
 
@@ -493,6 +493,10 @@ class _Assembly:
     damping: Vec3
     u0: Vec3
     signature: tuple[object, ...]
+    coefficients: dict[int, tuple[tuple[float, ...], ...]] = field(
+        default_factory=dict, compare=False, repr=False
+    )
+    """Per piece length (ticks): the three axes' transition coefficients, memoised."""
 
 
 @final
@@ -518,6 +522,7 @@ class ContactModel:
         "_ct",
         "_fmu_k",
         "_fmu_s",
+        "_free",
         "_geometry",
         "_kc",
         "_knot_p",
@@ -548,6 +553,9 @@ class ContactModel:
         self._mass = params.distal_mass_kg
         self._c_opr = params.opr_damping_n_s_per_m
         self._coef: dict[tuple[float, float, int], tuple[float, ...]] = {}
+        # Without contact the modes are the unit's branches only: one assembly per branch
+        # triple, so its memoised coefficients serve every free-space piece.
+        self._free: dict[tuple[int, int, int], _Assembly] = {}
         self._weight = params.distal_mass_kg * params.gravity_m_per_s2
         self._u_gravity: Vec3 = (0.0, 0.0, -self._weight)
         self._kc = tuple(params.contact_stiffness_n_per_m)
@@ -678,19 +686,64 @@ class ContactModel:
         s = self._view
         return (s[3], s[4], s[5])
 
+    def loads(self) -> tuple[Vec3, Vec3, Vec3]:
+        """Contact force, its moment about the F/T sensor origin and the inertial force
+        ``m a`` at the current state (N, N m, N): the part of :meth:`snapshot` that the F/T
+        sensor needs at every controller cycle, with the same values."""
+        contact, moment, inertial, *_ = self._forces()
+        return contact, moment, inertial
+
     def snapshot(self) -> ContactSnapshot:
         """Forces, phase and kinematics at the current state."""
-        s = self._view
-        tick = self._view_tick
-        px, py, pz, vx, vy, vz, friction = s
-        flange, flange_v = self._flange_backward(tick)
+        contact, moment, inertial, opr, fric, flange, n_total, depth_max, n_geo = self._forces()
+        px, py, pz, vx, vy, vz, friction = self._view
+        seated = self._seated(px, py, pz)
+        slipping = any(f[5] for f in friction)
+        if n_total <= 0.0:
+            phase = ContactPhase.FREE
+        elif seated:
+            phase = ContactPhase.SEATED
+        elif slipping:
+            phase = ContactPhase.SLIDING
+        else:
+            phase = ContactPhase.CONTACT
+        return ContactSnapshot(
+            time_s=ticks_to_seconds(self._view_tick),
+            stud_position=(px, py, pz),
+            stud_velocity=(vx, vy, vz),
+            flange_position=flange,
+            opr_deflection=(px - flange[0], py - flange[1], pz - flange[2]),
+            contact_force=contact,
+            contact_moment=moment,
+            normal_force=n_total,
+            friction_force=fric,
+            inertial_force=inertial,
+            transmitted_force=(-opr[0], -opr[1], -opr[2]),
+            penetration_m=depth_max,
+            phase=phase,
+            seated=seated,
+            contacts=n_geo,
+        )
+
+    def _forces(self) -> tuple[Vec3, Vec3, Vec3, Vec3, Vec3, Vec3, float, float, int]:
+        """At the current state: contact force, contact moment, inertial force, the unit's
+        force on the stud, friction force, flange position, total normal force, deepest
+        penetration and number of contacts."""
+        px, py, pz, vx, vy, vz, friction = self._view
+        flange, flange_v = self._flange_backward(self._view_tick)
         pos, vel = (px, py, pz), (vx, vy, vz)
+        c_opr = self._params.opr_damping_n_s_per_m
         opr = [0.0, 0.0, 0.0]
         for i in range(3):
             unit = self._opr[i]
             k_b, a_b = unit.pieces[_piece_index(unit, pos[i] - flange[i])]
-            opr[i] = -(k_b * (pos[i] - flange[i]) + a_b) - self._params.opr_damping_n_s_per_m * (
-                vel[i] - flange_v[i]
+            opr[i] = -(k_b * (pos[i] - flange[i]) + a_b) - c_opr * (vel[i] - flange_v[i])
+        geo = self._geometry_at(px, py, pz)
+        if not geo:
+            # no contact: the same sums as below with every contact term zero
+            inertial = (opr[0] + 0.0, opr[1] + 0.0, opr[2] + 0.0 - self._weight)
+            return (
+                _ZERO3, _ZERO3, inertial, (opr[0], opr[1], opr[2]), _ZERO3, flange, 0.0, 0.0, 0
             )
         normal = [0.0, 0.0, 0.0]
         fric = [0.0, 0.0, 0.0]
@@ -698,7 +751,6 @@ class ContactModel:
         sensor = (flange[0], flange[1], flange[2] + self._geometry.sensor_above_tip_m)
         n_total = 0.0
         depth_max = 0.0
-        geo = self._geometry_at(px, py, pz)
         fric_by_box = {f[0]: f for f in friction}
         for box, axis, sign, depth, _anchor, cx, cy, cz in geo:
             depth_max = max(depth_max, depth)
@@ -725,32 +777,16 @@ class ContactModel:
             moment[2] += rx * force[1] - ry * force[0]
         contact = (normal[0] + fric[0], normal[1] + fric[1], normal[2] + fric[2])
         inertial = (opr[0] + contact[0], opr[1] + contact[1], opr[2] + contact[2] - self._weight)
-        seated = self._seated(px, py, pz)
-        slipping = any(f[5] for f in friction)
-        if n_total <= 0.0:
-            phase = ContactPhase.FREE
-        elif seated:
-            phase = ContactPhase.SEATED
-        elif slipping:
-            phase = ContactPhase.SLIDING
-        else:
-            phase = ContactPhase.CONTACT
-        return ContactSnapshot(
-            time_s=ticks_to_seconds(tick),
-            stud_position=pos,
-            stud_velocity=vel,
-            flange_position=flange,
-            opr_deflection=(px - flange[0], py - flange[1], pz - flange[2]),
-            contact_force=contact,
-            contact_moment=(moment[0], moment[1], moment[2]),
-            normal_force=n_total,
-            friction_force=(fric[0], fric[1], fric[2]),
-            inertial_force=inertial,
-            transmitted_force=(-opr[0], -opr[1], -opr[2]),
-            penetration_m=depth_max,
-            phase=phase,
-            seated=seated,
-            contacts=len(geo),
+        return (
+            contact,
+            (moment[0], moment[1], moment[2]),
+            inertial,
+            (opr[0], opr[1], opr[2]),
+            (fric[0], fric[1], fric[2]),
+            flange,
+            n_total,
+            depth_max,
+            len(geo),
         )
 
     # ------------------------------------------------------------------ integration
@@ -800,21 +836,17 @@ class ContactModel:
     ) -> tuple[_State, _Assembly]:
         """One piece with the modes of *asm* frozen and the flange moving from *pf* at *vf*
         (reaching *pf_end*); then friction and modes at the end state."""
-        cache = self._coef
         c_o = self._c_opr
-        kb, ab, kc, cc, uc = asm.unit_k, asm.unit_a, asm.stiffness, asm.damping, asm.u0
+        kb, ab, uc = asm.unit_k, asm.unit_a, asm.u0
+        trio = asm.coefficients.get(ticks)
+        if trio is None:
+            trio = self._axis_coefficients(asm, ticks)
+            asm.coefficients[ticks] = trio
         out = [0.0] * 6
         pos = (state[0], state[1], state[2])
         vel = (state[3], state[4], state[5])
         for i in range(3):
-            k = kb[i] + kc[i]
-            c = c_o + cc[i]
-            key = (k, c, ticks)
-            coef = cache.get(key)
-            if coef is None:
-                coef = _coefficients(self._mass, k, c, ticks)
-                cache[key] = coef
-            a1, a2, a3, a4, b1, b2, b3, b4 = coef
+            a1, a2, a3, a4, b1, b2, b3, b4 = trio[i]
             u0 = uc[i] + kb[i] * pf[i] - ab[i] + c_o * vf[i]
             u1 = kb[i] * vf[i]
             p, v = pos[i], vel[i]
@@ -847,9 +879,14 @@ class ContactModel:
         kz, az = uz.pieces[iz]
         geo = self._geometry_at(px, py, pz)
         if not geo:
-            return (), _Assembly(
-                (kx, ky, kz), (ax, ay, az), _ZERO3, _ZERO3, self._u_gravity, (ix, iy, iz)
-            )
+            branches = (ix, iy, iz)
+            free = self._free.get(branches)
+            if free is None:
+                free = _Assembly(
+                    (kx, ky, kz), (ax, ay, az), _ZERO3, _ZERO3, self._u_gravity, branches
+                )
+                self._free[branches] = free
+            return (), free
         pos, vel = (px, py, pz), (vx, vy, vz)
         kt, ct, mu_s, mu_k = self._kt, self._ct, self._fmu_s, self._fmu_k
         stiffness = [0.0, 0.0, 0.0]
@@ -903,6 +940,22 @@ class ContactModel:
             (u0[0], u0[1], u0[2]),
             tuple(signature),
         )
+
+    def _axis_coefficients(self, asm: _Assembly, ticks: int) -> tuple[tuple[float, ...], ...]:
+        """The three axes' transition coefficients over *ticks* with the modes of *asm*."""
+        cache = self._coef
+        c_o = self._c_opr
+        trio = []
+        for i in range(3):
+            k = asm.unit_k[i] + asm.stiffness[i]
+            c = c_o + asm.damping[i]
+            key = (k, c, ticks)
+            coef = cache.get(key)
+            if coef is None:
+                coef = _coefficients(self._mass, k, c, ticks)
+                cache[key] = coef
+            trio.append(coef)
+        return tuple(trio)
 
     # ------------------------------------------------------------------ helpers
 

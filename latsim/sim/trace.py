@@ -29,10 +29,11 @@ METADATA_KEY = b"latsim"
 class TraceRecorder:
     """Collects rows per stream in plain Python lists (cheap appends on the hot path)."""
 
-    __slots__ = ("_streams",)
+    __slots__ = ("_names", "_streams")
 
     def __init__(self) -> None:
         self._streams: dict[str, dict[str, list[Any]]] = {}
+        self._names: dict[str, tuple[str, ...]] = {}
 
     def add(self, stream: str, t: float, **values: Any) -> None:
         """Append one row at time *t* (s) to *stream*; a stream's columns are fixed by its
@@ -43,7 +44,11 @@ class TraceRecorder:
             for name in values:
                 columns[name] = []
             self._streams[stream] = columns
-        elif len(values) != len(columns) - 1 or not all(name in columns for name in values):
+            self._names[stream] = tuple(values)
+        elif tuple(values) != self._names[stream] and (
+            # the same columns in another order are fine; others are not
+            len(values) != len(columns) - 1 or not all(name in columns for name in values)
+        ):
             known = sorted(set(columns) - {"t"})
             raise DataError(
                 f"trace stream {stream!r} expected columns {known}, got {sorted(values)}"

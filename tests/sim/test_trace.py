@@ -33,6 +33,17 @@ def test_a_stream_keeps_its_columns(tmp_path: Path) -> None:
     recorder.add("feedback", 0.0, x=1.0)
     with pytest.raises(DataError, match=r"expected columns \['x'\], got \['y'\]"):
         recorder.add("feedback", 0.1, y=2.0)
+    with pytest.raises(DataError, match=r"expected columns \['x'\], got \['x', 'y'\]"):
+        recorder.add("feedback", 0.1, x=2.0, y=2.0)
+
+
+def test_a_row_may_name_its_columns_in_any_order() -> None:
+    recorder = TraceRecorder()
+    recorder.add("feedback", 0.0, x=1.0, phase="free")
+    recorder.add("feedback", 0.1, phase="contact", x=2.0)
+    frame = recorder.frame("feedback")
+    assert frame["x"].tolist() == [1.0, 2.0]
+    assert frame["phase"].tolist() == ["free", "contact"]
 
 
 def test_reading_a_file_that_is_not_a_trace_names_it(tmp_path: Path) -> None:
