@@ -1,7 +1,9 @@
 """The simulated cell: a SimPy model of the EGM robot, its sensors and the inference loop.
 
-SimPy processes exist only where something happens: the EGM sample cycle (12 ms), the F/T
-and camera sample instants (60 Hz) and each inference (start -> latency -> chunk arrival).
+SimPy processes exist only where something happens: the EGM sample cycle (12 ms), the
+camera frame instants (60 Hz) and each inference (start -> latency -> chunk arrival). The
+F/T sensor's 60 Hz output needs no process: the samples are computed as the plant runs and
+read in one batch whenever an observation is assembled.
 Simulation time is in integer ticks of 1/3000 s (:mod:`latsim.sim.ticks`), so 4 ms, 12 ms,
 1/60 s and 82 ms are exact and nothing drifts; every time handed to an executor, a buffer
 or a trace is in seconds (``ticks / 3000``).
@@ -160,7 +162,8 @@ class Cell:
         self.frame_ticks = seconds_to_ticks(
             1.0 / scenario.camera.frame_rate_hz, what="camera.frame_rate_hz"
         )
-        self.ft_ticks = seconds_to_ticks(1.0 / scenario.ft.output_rate_hz, what="ft.output_rate_hz")
+        # the F/T model samples on the same tick grid: reject an output rate off it here
+        seconds_to_ticks(1.0 / scenario.ft.output_rate_hz, what="ft.output_rate_hz")
 
         start = tuple(float(v) for v in scenario.setup.start_tcp_m)
         self.controller = EgmControllerModel(ctl, start)
@@ -256,30 +259,32 @@ class Cell:
         timeout_ticks = ceil_ticks(self.scenario.setup.timeout_s, what="setup.timeout_s")
         dwell = self.scenario.setup.seat_dwell_s
         start = np.array(self.scenario.setup.start_tcp_m)
+        trace, pose_stream = self.trace, self.pose_stream
         while True:
             tick = int(env.now)
             now = tick / TICKS_PER_SECOND
             self.advance_plant(tick)
-            tcp = np.array(self.controller.position)
+            x, y, z = self.controller.position
             snap = self.snapshot
-            self.pose_stream.capture(now, tcp)
-            self.trace.add(
+            pose_stream.capture(now, np.array((x, y, z)))
+            stud, force = snap.stud_position, snap.contact_force
+            trace.add(
                 "feedback",
                 now,
-                x=tcp[0],
-                y=tcp[1],
-                z=tcp[2],
-                stud_x=snap.stud_position[0],
-                stud_y=snap.stud_position[1],
-                stud_z=snap.stud_position[2],
-                contact_fx=snap.contact_force[0],
-                contact_fy=snap.contact_force[1],
-                contact_fz=snap.contact_force[2],
+                x=x,
+                y=y,
+                z=z,
+                stud_x=stud[0],
+                stud_y=stud[1],
+                stud_z=stud[2],
+                contact_fx=force[0],
+                contact_fy=force[1],
+                contact_fz=force[2],
                 normal_force=snap.normal_force,
-                phase=str(snap.phase),
+                phase=snap.phase.value,
                 seated=snap.seated,
             )
-            if self.onset_s is None and float(np.linalg.norm(tcp - start)) > 0.001:
+            if self.onset_s is None and float(np.linalg.norm(np.array((x, y, z)) - start)) > 0.001:
                 self.onset_s = now
             if snap.seated:
                 if self.seated_since is None:
@@ -292,9 +297,7 @@ class Cell:
             if tick >= timeout_ticks:
                 self._finish(False, now, "timeout")
                 return
-            view = RobotView(
-                now, (tcp[0], tcp[1], tcp[2]), snap.normal_force, snap.contact_force[0]
-            )
+            view = RobotView(now, (x, y, z), snap.normal_force, force[0])
             setpoint = self.device.on_cycle(self, now, view)
             if setpoint is not None:
                 self.controller.set_reference(setpoint.tolist())
@@ -304,30 +307,38 @@ class Cell:
             yield env.timeout(self.sample_ticks)
 
     def _sensors(self) -> Generator[simpy.Event, Any, None]:
-        """F/T output samples and camera frame instants (both 60 Hz on the default cell)."""
+        """Camera frame instants (60 Hz on the default cell): the pose each frame is filmed
+        from. F/T samples need no process: :meth:`_receive_wrench` reads them when asked."""
         env = self.env
-        next_ft, next_frame = 0, 0
+        next_frame = 0
         while True:
-            tick = min(next_ft, next_frame)
-            if tick > env.now:
-                yield env.timeout(tick - int(env.now))
-            now = tick / TICKS_PER_SECOND
-            if tick == next_frame:
-                self.advance_plant(tick)
-                # the camera films through the plant state of the last controller cycle
-                tcp = np.array(self.controller.position)
-                self.frame_poses.append(
-                    (now, self.camera_pose(tcp), np.array(self.snapshot.stud_position))
-                )
-                next_frame += self.frame_ticks
-            if tick == next_ft:
-                # the sample at `tick` needs the load at `tick`: run the cycle containing it
-                # (never past the next EGM instant, which is on a cycle boundary)
-                self.advance_plant(-(-tick // self.cycle_ticks) * self.cycle_ticks)
-                for sample in self.ft.samples_after(self._ft_recorded_until):
-                    self.wrench_stream.capture(sample.t_capture, np.array(sample.wrench))
-                    self._ft_recorded_until = sample.t_capture
-                next_ft += self.ft_ticks
+            if next_frame > env.now:
+                yield env.timeout(next_frame - int(env.now))
+            now = next_frame / TICKS_PER_SECOND
+            self.advance_plant(next_frame)
+            # the camera films through the plant state of the last controller cycle
+            tcp = np.array(self.controller.position)
+            self.frame_poses.append(
+                (now, self.camera_pose(tcp), np.array(self.snapshot.stud_position))
+            )
+            next_frame += self.frame_ticks
+
+    def _receive_wrench(self, now: float) -> None:
+        """Put every F/T sample captured by *now* into the delayed wrench stream.
+
+        The sample at a tick needs the load at that tick, so the plant runs through the
+        controller cycle containing *now*; never past the next EGM instant (a cycle
+        boundary), so no setpoint sent later can act on it. Reading the sensor in batches
+        (once per observation) is much cheaper than once per output period.
+        """
+        tick = seconds_to_ticks(now, what="wrench read time")
+        self.advance_plant(-(-tick // self.cycle_ticks) * self.cycle_ticks)
+        samples = self.ft.samples_after(self._ft_recorded_until)
+        if samples:
+            capture = self.wrench_stream.capture
+            for sample in samples:
+                capture(sample.t_capture, np.array(sample.wrench))
+            self._ft_recorded_until = samples[-1].t_capture
 
     def _finish(self, success: bool, now: float, reason: str) -> None:
         completion = self.seated_since if success else None
@@ -369,7 +380,9 @@ class Cell:
     def observation_ready(self, now: float) -> bool:
         """Whether every modality has delivered a measurement by *now* (inference can start)."""
         self.pose_stream.flush(now)
-        self.wrench_stream.flush(now)
+        if not self.wrench_stream.times:
+            self._receive_wrench(now)
+            self.wrench_stream.flush(now)
         has_frame = not self.render_camera or self.latest_frame_index(now) is not None
         return bool(self.pose_stream.times and self.wrench_stream.times and has_frame)
 
@@ -380,6 +393,7 @@ class Cell:
         of the frame it used.
         """
         self.pose_stream.flush(now)
+        self._receive_wrench(now)
         self.wrench_stream.flush(now)
         t_pose = self.pose_stream.times[-1]
         tcp = self.pose_stream.values[-1]

@@ -842,17 +842,25 @@ class ContactModel:
         if trio is None:
             trio = self._axis_coefficients(asm, ticks)
             asm.coefficients[ticks] = trio
-        out = [0.0] * 6
-        pos = (state[0], state[1], state[2])
-        vel = (state[3], state[4], state[5])
-        for i in range(3):
-            a1, a2, a3, a4, b1, b2, b3, b4 = trio[i]
-            u0 = uc[i] + kb[i] * pf[i] - ab[i] + c_o * vf[i]
-            u1 = kb[i] * vf[i]
-            p, v = pos[i], vel[i]
-            out[i] = a1 * p + a2 * v + a3 * u0 + a4 * u1
-            out[3 + i] = b1 * p + b2 * v + b3 * u0 + b4 * u1
-        px, py, pz, vx, vy, vz = out
+        # the three axes written out: this runs for every piece of every run
+        a1, a2, a3, a4, b1, b2, b3, b4 = trio[0]
+        u0 = uc[0] + kb[0] * pf[0] - ab[0] + c_o * vf[0]
+        u1 = kb[0] * vf[0]
+        p, v = state[0], state[3]
+        px = a1 * p + a2 * v + a3 * u0 + a4 * u1
+        vx = b1 * p + b2 * v + b3 * u0 + b4 * u1
+        a1, a2, a3, a4, b1, b2, b3, b4 = trio[1]
+        u0 = uc[1] + kb[1] * pf[1] - ab[1] + c_o * vf[1]
+        u1 = kb[1] * vf[1]
+        p, v = state[1], state[4]
+        py = a1 * p + a2 * v + a3 * u0 + a4 * u1
+        vy = b1 * p + b2 * v + b3 * u0 + b4 * u1
+        a1, a2, a3, a4, b1, b2, b3, b4 = trio[2]
+        u0 = uc[2] + kb[2] * pf[2] - ab[2] + c_o * vf[2]
+        u1 = kb[2] * vf[2]
+        p, v = state[2], state[5]
+        pz = a1 * p + a2 * v + a3 * u0 + a4 * u1
+        vz = b1 * p + b2 * v + b3 * u0 + b4 * u1
         friction, new_asm = self._settle(px, py, pz, vx, vy, vz, state[6], pf_end)
         return (px, py, pz, vx, vy, vz, friction), new_asm
 

@@ -97,6 +97,19 @@ def test_a_timed_out_rollout_is_a_recorded_failure(smoke: Scenario) -> None:
     assert result.outcome.completion_s is None
 
 
+def test_first_inference_waits_only_for_the_stream_latencies(smoke: Scenario) -> None:
+    # Without the camera, inference needs a pose and a wrench: the samples captured at t = 0
+    # are received after their latencies, so it starts at the first EGM instant after both.
+    short = replace(smoke, setup=replace(smoke.setup, timeout_s=0.5))
+    result = run_rollout(short, "lae", 0, path_policy(short), latency_ms=100, render_camera=False)
+    first = stream(result.table, "inference").iloc[0]
+    streams = smoke.streams
+    period = smoke.controller.sample_rate_s
+    expected = period * np.ceil(max(streams.proprio_s, streams.wrench_s) / period - 1e-9)
+    assert first["t"] == pytest.approx(expected, abs=1e-9)
+    assert first["t_obs"] == 0.0
+
+
 def test_demos_are_episodes_that_seat_the_stud(smoke: Scenario, smoke_demos: Path) -> None:
     episodes = list_episodes(smoke_demos)
     assert [p.name for p in episodes] == [f"demo_{i:06d}" for i in range(smoke.experiment.demos)]
