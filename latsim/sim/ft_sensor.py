@@ -32,7 +32,9 @@ runs lazily in batches of whole output periods (50 internal samples each), when 
 is read or when a second of updates is pending. A batch is vectorised over its internal
 samples and axes (the filter's effect over a period is one weighted sum, see
 ``FTSensorModel._weights``); noise and drift are drawn ahead for half a second of periods,
-so a read of one 60 Hz period costs one pass of about 25 small numpy operations.
+so a read of one 60 Hz period costs one pass of about 25 small numpy operations. On arrays
+this small a numpy call costs its overhead rather than its work: a period read on its own
+costs about three times as much as one of 30 read at once.
 """
 
 from __future__ import annotations
@@ -262,7 +264,6 @@ class FTSensorModel:
         "_a_period",
         "_bias",
         "_block",
-        "_block_periods",
         "_block_used",
         "_com",
         "_drift",
@@ -275,7 +276,7 @@ class FTSensorModel:
         "_last_tick",
         "_limit",
         "_mass",
-        "_noise",
+        "_noise_row",
         "_params",
         "_period_rows",
         "_processed_tick",
@@ -302,8 +303,9 @@ class FTSensorModel:
         self._weights = (1.0 - a) * a ** np.arange(spo - 1, -1, -1, dtype=np.float64)
         self._a_period = a**spo
         self._limit = np.array(params.range_limit)
-        self._noise = np.array(params.noise_std)
-        self._drift_frac = np.arange(1, spo + 1, dtype=np.float64)[None, :, None] / spo
+        # The noise std of the 6 axes repeated for the samples of a period, (6 spo,).
+        self._noise_row = np.tile(np.array(params.noise_std), spo)
+        self._drift_frac = np.arange(1, spo + 1, dtype=np.float64)[:, None] / spo
         self._bias: FloatArray = np.asarray(
             rng.standard_normal(6) * np.array(params.bias_std), dtype=np.float64
         )
@@ -315,19 +317,20 @@ class FTSensorModel:
             bias=np.tile(self._bias, (rows, 1)),
             resolution=np.tile(np.array(params.resolution), (rows, 1)),
             limit=np.tile(self._limit, (rows, 1)),
+            negative_limit=np.tile(-self._limit, (rows, 1)),
             magnitude=np.empty((rows, 6)),
             over=np.empty((rows, 6), dtype=np.bool_),
         )
         self._period_rows = self._rows.head(spo)
         self._block = _Block.empty()
-        self._block_periods: list[_Block] = []
         self._block_used = 0
         self._mass = params.payload_mass_kg
         self._com = params.payload_com_m
         self._drift = np.zeros(6)
-        self._y: list[float] = [0.0] * 6
+        self._y: Vector6 = (0.0,) * 6
         self._knot_t: list[float] = []
-        self._knot_w: list[list[float]] = []
+        # The loads of the knots, six floats per knot one after the other.
+        self._knot_w: list[float] = []
         self._last_t = -math.inf
         self._last_tick = 0
         self._processed_tick = 0
@@ -435,7 +438,7 @@ class FTSensorModel:
         self._last_t = t
         self._last_tick = tick
         self._knot_t.append(t)
-        self._knot_w.append(load)
+        self._knot_w.extend(load)
         if len(self._knot_t) == 1:
             self._start(tick, load)
         elif tick - self._processed_tick >= self.MAX_PENDING_PERIODS * self._spo:
@@ -471,20 +474,26 @@ class FTSensorModel:
 
         :param t: a time in seconds (``-math.inf`` for all); for recording the stream.
         """
-        if not self._samples:
+        samples = self._samples
+        if not samples:
             return []
+        known = len(samples)
+        newest = samples[-1].t_capture
         self._process_until(self._last_tick)
-        if t < self._samples[0].t_capture:
-            return list(self._samples)
+        if t == newest:  # the usual call when recording the stream: what is new since then
+            return samples[known:]
+        if t < samples[0].t_capture:
+            return list(samples)
         tick = math.floor(t * self._fs + _TICK_TOLERANCE)
         index = (tick - self._first_output_tick) // self._spo + 1
-        return self._samples[index:]
+        return samples[index:]
 
     def _start(self, tick: int, load: list[float]) -> None:
         self._processed_tick = tick
-        self._y = [v + b for v, b in zip(load, self._bias.tolist(), strict=True)]
+        y0, y1, y2, y3, y4, y5 = (v + b for v, b in zip(load, self._bias.tolist(), strict=True))
+        self._y = (y0, y1, y2, y3, y4, y5)
         self._first_output_tick = tick - tick % self._spo
-        self._samples.append(FTSample(self._first_output_tick / self._fs, tuple(self._y), False))  # type: ignore[arg-type]
+        self._samples.append(FTSample(self._first_output_tick / self._fs, self._y, False))
 
     def _process_until(self, tick: int) -> None:
         """Compute every output period that ends at or before *tick*."""
@@ -495,23 +504,18 @@ class FTSensorModel:
             if tick < start - start % spo + spo:
                 return
             m = spo - start % spo
-            self._emit(start, 1, m, self._draw(start, 1, m), self._rows.head(m))
+            self._emit(start, 1, m, self._draw(start, 1, m), 0)
             start = self._processed_tick
         periods = (tick - start) // spo
         while periods > 0:
+            block = self._block
             used = self._block_used
-            if used == len(self._block_periods):
-                self._block = self._draw(start, self.BLOCK_PERIODS, spo)
-                self._block_periods = self._block.periods(spo)
+            if used == block.periods:
+                block = self._block = self._draw(start, self.BLOCK_PERIODS, spo)
                 used = 0
-            if periods == 1:  # the common case: one 60 Hz period per read
-                self._block_used = used + 1
-                self._emit(start, 1, spo, self._block_periods[used], self._period_rows)
-                return
-            k = min(periods, len(self._block_periods) - used)
+            k = min(periods, block.periods - used)
             self._block_used = used + k
-            chunk = self._block.rows(used * spo, (used + k) * spo)
-            self._emit(start, k, spo, chunk, self._rows.head(k * spo))
+            self._emit(start, k, spo, block, used * spo)
             start += k * spo
             periods -= k
 
@@ -530,35 +534,48 @@ class FTSensorModel:
         frac = (
             self._drift_frac
             if m == self._spo
-            else np.arange(1, m + 1, dtype=np.float64)[None, :, None] / m
+            else np.arange(1, m + 1, dtype=np.float64)[:, None] / m
         )
-        drift = (ends - steps)[:, None, :] + frac * steps[:, None, :]
-        noise = z[:, : 6 * m].reshape(periods, m, 6) * self._noise
+        # Drift at sample j of period p: start + frac_j * step, computed as (j, p * axis) so
+        # that the inner loops run over all periods' axes, then laid out (p, j, axis).
+        drift = frac * steps.reshape(1, periods * 6)
+        drift += (ends - steps).reshape(1, periods * 6)
+        drift = np.ascontiguousarray(drift.reshape(m, periods, 6).transpose(1, 0, 2))
+        noise = z[:, : 6 * m] * self._noise_row[: 6 * m]
         self._drift = ends[-1]
         n = periods * m
         times = np.arange(start + 1, start + n + 1, dtype=np.float64)
         times /= fs
-        return _Block(times, noise.reshape(n, 6), drift.reshape(n, 6))
+        return _Block(periods, times, noise.reshape(n, 6), drift.reshape(n, 6))
 
-    def _emit(self, start: int, periods: int, m: int, block: _Block, rows: _Rows) -> None:
+    def _emit(self, start: int, periods: int, m: int, block: _Block, offset: int) -> None:
         """Run *periods* blocks of *m* internal samples after tick *start*, emit outputs.
 
-        :param block: noise, drift and times of these ``periods * m`` internal samples.
-        :param rows: the per-axis constants and scratch space, ``periods * m`` rows.
+        :param block: noise, drift and times of these ``periods * m`` internal samples,
+            from its row *offset* on.
         """
         fs = self._fs
-        raw = self._interpolate(start, block.times)
-        raw += rows.bias
-        raw += block.drift
-        raw += block.noise
-        raw /= rows.resolution
-        np.rint(raw, out=raw)
-        raw *= rows.resolution
-        over = np.greater(np.abs(raw, out=rows.magnitude), rows.limit, out=rows.over)
+        n = periods * m
+        end = offset + n
+        rows = self._period_rows if n == self._spo else self._rows.head(n)
+        raw = self._interpolate(start, block.times[offset:end])
+        # Outputs passed positionally: on arrays this small a call costs its overhead.
+        add = np.add
+        add(raw, rows.bias, raw)
+        add(raw, block.drift[offset:end], raw)
+        add(raw, block.noise[offset:end], raw)
+        np.divide(raw, rows.resolution, raw)
+        np.rint(raw, raw)
+        np.multiply(raw, rows.resolution, raw)
+        over = np.greater(np.abs(raw, rows.magnitude), rows.limit, rows.over)
         if np.count_nonzero(over):
-            per_period = np.count_nonzero(over.reshape(periods, m * 6), axis=1)
-            saturated = [bool(v) for v in per_period]
-            np.clip(raw, -self._limit, self._limit, out=raw)
+            if periods == 1:
+                saturated = [True]
+            else:
+                per_period = np.count_nonzero(over.reshape(periods, m * 6), axis=1)
+                saturated = [bool(v) for v in per_period]
+            np.minimum(raw, rows.limit, out=raw)
+            np.maximum(raw, rows.negative_limit, out=raw)
         else:
             saturated = [False] * periods
         weights = self._weights if m == self._spo else self._weights[self._spo - m :]
@@ -566,29 +583,31 @@ class FTSensorModel:
             contributions: list[list[float]] = [(weights @ raw).tolist()]
         else:
             contributions = (weights @ raw.reshape(periods, m, 6)).tolist()
-        a_m = self._a_period if m == self._spo else self._params.filter_coefficient**m
-        y = self._y
+        a = self._a_period if m == self._spo else self._params.filter_coefficient**m
+        y0, y1, y2, y3, y4, y5 = self._y
         samples = self._samples
         tick = start
-        for k in range(periods):
-            y = [a_m * yi + bi for yi, bi in zip(y, contributions[k], strict=True)]
+        for (c0, c1, c2, c3, c4, c5), flag in zip(contributions, saturated, strict=True):
+            y0, y1, y2 = a * y0 + c0, a * y1 + c1, a * y2 + c2
+            y3, y4, y5 = a * y3 + c3, a * y4 + c4, a * y5 + c5
             tick += m
-            samples.append(FTSample(tick / fs, tuple(y), saturated[k]))  # type: ignore[arg-type]
-        self._y = y
+            samples.append(FTSample(tick / fs, (y0, y1, y2, y3, y4, y5), flag))
+        self._y = (y0, y1, y2, y3, y4, y5)
         self._processed_tick = tick
         # Keep the last knot at or before the end: later ticks interpolate from it.
         keep = bisect_right(self._knot_t, tick / fs) - 1
         if keep > 0:
             del self._knot_t[:keep]
-            del self._knot_w[:keep]
+            del self._knot_w[: 6 * keep]
 
     def _interpolate(self, start: int, times: FloatArray) -> FloatArray:
         """The load ``(n, 6)`` at the *times* of ticks ``start + 1 .. start + n`` (new array)."""
         knot_t = self._knot_t
         n = len(times)
-        if len(knot_t) == 1:
-            return np.tile(np.array(self._knot_w[0]), (n, 1))
-        kt = np.array(knot_t)
+        k = len(knot_t)
+        if k == 1:
+            return np.tile(np.array(self._knot_w, dtype=np.float64), (n, 1))
+        kt = np.array(knot_t, dtype=np.float64)
         kt_next = kt[1:]
         # side="left": a tick exactly at a repeated knot time takes the first value given
         # for that time, later ticks interpolate from the last one (a step at that time).
@@ -598,11 +617,11 @@ class FTSensorModel:
         # before the first knot use the first one (the search gives 0 there).
         clamped = (start + 1) / self._fs <= knot_t[0] or (start + n) / self._fs > knot_t[-1]
         if clamped:
-            np.minimum(i, len(kt) - 2, out=i)
+            np.minimum(i, k - 2, out=i)
         t0 = kt.take(i)
         span = kt_next.take(i)
-        span -= t0
-        w = times - t0
+        np.subtract(span, t0, span)
+        w = np.subtract(times, t0)
         if clamped:
             w /= np.where(span > 0.0, span, 1.0)
             np.minimum(w, 1.0, out=w)
@@ -610,13 +629,13 @@ class FTSensorModel:
         else:
             # Here kt[i] < t <= kt[i + 1]: the span is > 0 and w <= 1 (rounding is
             # monotonic), so the clamping above would change nothing.
-            w /= span
-        kw = np.array(self._knot_w)
+            np.divide(w, span, w)
+        kw = np.array(self._knot_w, dtype=np.float64).reshape(k, 6)
         load = kw.take(i, axis=0)
         step = kw[1:].take(i, axis=0)
-        step -= load
-        np.multiply(step, w[:, None], out=step)
-        load += step
+        np.subtract(step, load, step)
+        np.multiply(step, w[:, None], step)
+        np.add(load, step, load)
         return load
 
 
@@ -638,23 +657,17 @@ def _checked_inputs(
 
 @dataclass(frozen=True, slots=True)
 class _Block:
-    """Internal samples drawn ahead: their times (s), white noise and drift, ``(n, 6)``."""
+    """Internal samples drawn ahead for whole output *periods*: their times (s), white
+    noise and drift, ``(n, 6)``."""
 
+    periods: int
     times: FloatArray
     noise: FloatArray
     drift: FloatArray
 
     @staticmethod
     def empty() -> _Block:
-        return _Block(np.empty(0), np.empty((0, 6)), np.empty((0, 6)))
-
-    def rows(self, begin: int, end: int) -> _Block:
-        """Rows ``begin:end`` (views)."""
-        return _Block(self.times[begin:end], self.noise[begin:end], self.drift[begin:end])
-
-    def periods(self, m: int) -> list[_Block]:
-        """One block per run of *m* rows, in order (views)."""
-        return [self.rows(b, b + m) for b in range(0, len(self.times), m)]
+        return _Block(0, np.empty(0), np.empty((0, 6)), np.empty((0, 6)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -664,11 +677,17 @@ class _Rows:
     bias: FloatArray
     resolution: FloatArray
     limit: FloatArray
+    negative_limit: FloatArray
     magnitude: FloatArray
     over: npt.NDArray[np.bool_]
 
     def head(self, n: int) -> _Rows:
         """The first *n* rows (views)."""
         return _Rows(
-            self.bias[:n], self.resolution[:n], self.limit[:n], self.magnitude[:n], self.over[:n]
+            self.bias[:n],
+            self.resolution[:n],
+            self.limit[:n],
+            self.negative_limit[:n],
+            self.magnitude[:n],
+            self.over[:n],
         )

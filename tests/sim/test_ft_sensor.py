@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from latsim.errors import ConfigError, DataError, LatsimError, TimeWentBackwards
 from latsim.geometry.gravity import compensate_gravity, gravity_wrench_in_sensor
@@ -374,3 +376,66 @@ def test_fast_and_general_input_paths_give_the_same_load_and_errors() -> None:
         model.true_load(contact, [[1.0, 0.0, 0.0]], accel)
     with pytest.raises(DataError, match="contact wrench must be finite"):
         model.true_load([0.0, 0.0, -math.inf, 0.0, 0.0, 0.0], R_TILTED, accel)
+
+
+@st.composite
+def update_schedules(draw: st.DrawFn) -> list[tuple[float, str, float]]:
+    """Update times with what to read after each update: ``(t, read, x)``.
+
+    Steps between updates: repeated times (a load step), a hair, the 4 ms cycle, an output
+    period, gaps longer than the pending limit, and anything in between. Reads: ``"none"``,
+    ``"record"`` (:meth:`samples_after` of the newest sample read so far, as the cell
+    does), ``"after"`` (:meth:`samples_after` of ``t - x``) and ``"at"`` (:meth:`output_at`
+    of ``t - x``).
+    """
+    t = draw(st.sampled_from([0.0, 0.0123, 1 / 60]) | st.floats(0.0, 0.1))
+    steps = st.sampled_from([0.0, 1e-13, 0.004, 1 / 60, 1.5]) | st.floats(0.0, 0.03)
+    reads = st.sampled_from(["none", "record", "after", "at"])
+    schedule = []
+    for _ in range(draw(st.integers(2, 80))):
+        schedule.append((t, draw(reads), draw(st.sampled_from([0.0, 1e-9, 0.02, 1.0]))))
+        t += draw(steps)
+    return schedule
+
+
+def swept_contact(t: float, amplitude: float) -> list[float]:
+    return [amplitude * math.sin(3.0 * t + axis) for axis in range(6)]
+
+
+def tick_of(t: float) -> int:
+    """The internal tick a time counts as (3 kHz, the model's tolerance)."""
+    return math.floor(t * 3000 + 1e-6)
+
+
+@given(schedule=update_schedules(), amplitude=st.sampled_from([50.0, 400.0]))
+def test_reads_return_slices_of_the_full_stream_and_change_nothing(
+    schedule: list[tuple[float, str, float]], amplitude: float
+) -> None:
+    read = FTSensorModel(params(), np.random.default_rng(9))
+    unread = FTSensorModel(params(), np.random.default_rng(9))
+    first_tick = tick_of(schedule[0][0]) // 50 * 50
+    recorded: list[FTSample] = []
+    reads: list[tuple[str, float, int, object]] = []  # kind, t, tick of the last update, result
+    for t, kind, back in schedule:
+        contact = swept_contact(t, amplitude)
+        read.update(t, contact, R_TILTED, ZERO3)
+        unread.update(t, contact, R_TILTED, ZERO3)
+        if kind == "record":
+            recorded += read.samples_after(recorded[-1].t_capture if recorded else -math.inf)
+        elif kind == "after":
+            reads.append((kind, t - back, tick_of(t), read.samples_after(t - back)))
+        elif kind == "at" and tick_of(t - back) >= first_tick:
+            reads.append((kind, t - back, tick_of(t), read.output_at(t - back)))
+    full = read.samples_after(-math.inf)
+    assert recorded + read.samples_after(recorded[-1].t_capture if recorded else -math.inf) == full
+    assert unread.samples_after(-math.inf) == full
+    # Reads draw nothing of their own: both generators are at the same place.
+    assert read._rng.bit_generator.state == unread._rng.bit_generator.state
+    ticks = [round(s.t_capture * 3000) for s in full]
+    for kind, t, last_tick, got in reads:
+        if kind == "after":
+            assert got == [
+                s for s, k in zip(full, ticks, strict=True) if s.t_capture > t and k <= last_tick
+            ]
+        else:
+            assert got == [s for s, k in zip(full, ticks, strict=True) if k <= tick_of(t)][-1]
