@@ -89,7 +89,6 @@ def main() -> None:
     rng = np.random.default_rng(0)
     observations, actions = synthetic_demos(rng)
     layout = PAPER_LAYOUT
-    import sklearn.neighbors  # noqa: F401  (imported by the first fit; keep it out of its time)
 
     t0 = time.perf_counter()
     policy = KNNPolicy.fit(observations, actions, layout, {"dataset": "synthetic"})

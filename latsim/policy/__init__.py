@@ -7,7 +7,8 @@
   blocks of an :class:`~latsim.sensing.ObservationLayout`.
 - :class:`KNNPolicy`: deterministic k-NN (To = 1, Tp = 16, k = 5), saved as a directory.
 
-Importing this package is cheap; scikit-learn is imported when a KNNPolicy is built.
+Importing this package is cheap: nothing here imports scikit-learn (the tests use it as the
+reference for the k-NN search).
 """
 
 from __future__ import annotations

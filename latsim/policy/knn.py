@@ -8,15 +8,30 @@ embedded the same way, its ``k`` nearest training observations are found by Eucl
 distance, the mean of their normalised action chunks is de-normalised and returned as an
 :class:`~latsim.chunk.ActionChunk` anchored at the observation's pose.
 
-The search runs on one thread, so its latency stays predictable when cores are shared.
+The search runs on one BLAS thread, so its latency stays predictable when cores are shared.
 
 Neighbour rule, exactly: the ``k`` training rows with the smallest squared distance
 ``sum_j (e_j - q_j)**2`` (``e`` the embedded row, ``q`` the embedded query, summed row-wise
-by numpy), ties broken by the lower training index. scikit-learn's brute-force search
-proposes ``k + 16`` candidates; they are re-ranked by that rule, and if the candidate list
-could hide a tie at the ``k``-th place (its farthest candidate is within the search's
-rounding error of the ``k``-th), all ``N`` rows are ranked instead. So the output depends on
-the data and the query only, not on search internals or the order of ties.
+by numpy), ties broken by the lower training index. A fast search proposes ``k + 16``
+candidates: the rows with the smallest ``|e|^2 - 2 e.q`` (row norms precomputed, one
+matrix-vector product per query, ``np.argpartition``). They are re-ranked by that rule, and
+if the candidate list could hide a tie at the ``k``-th place (its farthest candidate is
+within the search's rounding error of the ``k``-th), all ``N`` rows are ranked instead. So
+the output depends on the data and the query only, not on search internals or the order of
+ties.
+
+The rounding error, with ``u = eps / 2``, ``gamma_m = m u / (1 - m u)``, ``M`` the largest
+``|e|^2`` and ``Q = |q|^2``: for every row, ``D = |e - q|^2`` (exact) is within
+``gamma_{n+2} D`` of the rule's value ``s`` (a rounded difference, a rounded square, a sum
+of ``n`` non-negative terms in any order), and ``D - Q`` is within ``gamma_{n+1} (|e|^2 +
+2 |e| |q|)`` of the search's value ``t`` (each dot product within ``gamma_n`` of its
+absolute terms in any summation order, with or without FMA, then one subtraction). Both are
+at most ``B = (sqrt(M) + sqrt(Q))^2`` times their ``gamma``, so ``|s - t - Q| <= T =
+gamma_{2n+3} B``. A row ``r`` the search left out has ``t_r >= t_c`` for every candidate
+``c``, hence ``s_r >= s_c - 2T``: it can tie with or beat the ``k``-th candidate only if the
+farthest candidate is within ``2T`` of the ``k``-th. The check uses twice ``2T``, which also
+covers the rounding of ``M``, ``Q`` and the comparison, plus ``8 n`` smallest subnormals
+for products that underflow.
 """
 
 from __future__ import annotations
@@ -33,6 +48,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from threadpoolctl import ThreadpoolController  # type: ignore[import-untyped]
 
 from latsim.atomic import json_text, write_directory_atomic
 from latsim.chunk import ActionChunk, FloatArray
@@ -63,6 +79,7 @@ PAPER_K = 5
 PAPER_DT = 0.1
 _EXTRA_CANDIDATES = 16
 _EPS = float(np.finfo(np.float64).eps)
+_SMALLEST_SUBNORMAL = float(np.finfo(np.float64).smallest_subnormal)
 
 
 def _training_array(value: Any, name: str, ndim: int) -> FloatArray:
@@ -187,20 +204,15 @@ class KNNPolicy:
         normalised_actions = action_normalizer.transform(act)
         normalised_actions.setflags(write=False)
         self._normalised_actions = normalised_actions
-        self._max_sq_norm = float(np.max(np.square(embedded).sum(axis=1)))
+        sq_norms = np.einsum("ij,ij->i", embedded, embedded)
+        sq_norms.setflags(write=False)
+        self._sq_norms = sq_norms
+        self._max_norm = math.sqrt(float(np.max(sq_norms)))
+        # The tie check's bound (module docstring): 4T = tolerance_factor * B + tolerance_floor.
+        self._tolerance_factor = 2.0 * (2 * obs_dim + 3) * _EPS
+        self._tolerance_floor = 8.0 * obs_dim * _SMALLEST_SUBNORMAL
         self._n_candidates = min(n_samples, self._k + _EXTRA_CANDIDATES)
-        # scikit-learn takes about a second to import: import it only when a policy is
-        # built, so that modules using latsim.policy's values (Observation) stay light.
-        from sklearn import config_context
-        from sklearn.neighbors import NearestNeighbors
-        from threadpoolctl import ThreadpoolController  # type: ignore[import-untyped]
-
-        self._sklearn_config = config_context
-
-        self._index = NearestNeighbors(
-            n_neighbors=self._n_candidates, algorithm="brute", metric="euclidean"
-        ).fit(embedded)
-        self._threads = ThreadpoolController()
+        self._blas = ThreadpoolController().select(user_api="blas")
 
     @classmethod
     def fit(
@@ -327,9 +339,29 @@ class KNNPolicy:
         return scale_by_modality(self._layout, self._observation_normalizer.transform(array))
 
     def _squared_distances(self, rows: IntArray | None, query: FloatArray) -> FloatArray:
-        points = self._embedded if rows is None else self._embedded[rows]
-        result: FloatArray = np.square(points - query).sum(axis=1)
+        """The rule's ``sum_j (e_j - q_j)**2`` of the given rows (all if None)."""
+        if rows is None:
+            differences = self._embedded - query
+        else:
+            differences = self._embedded[rows]
+            differences -= query
+        np.square(differences, out=differences)
+        result: FloatArray = differences.sum(axis=1)
         return result
+
+    def _candidates(self, query: FloatArray) -> tuple[IntArray, float]:
+        """The search: ``k + 16`` rows with the smallest ``|e|^2 - 2 e.q``, and ``|q|^2``."""
+        # One BLAS thread (a process-wide limit, restored on exit): multi-threaded, the product
+        # waits for preempted threads whenever the cores are shared (process-pool sweeps, the
+        # real-time runner's other threads). N = 2600 on 2 cores, the other one busy: p50 16 ms
+        # against 1 ms on one thread. The limit itself costs 20-50 us per call.
+        with self._blas.limit(limits=1):
+            products = self._embedded @ query
+            query_sq_norm = float(query @ query)
+        approximate = self._sq_norms - 2.0 * products
+        candidates = np.argpartition(approximate, self._n_candidates - 1)
+        found: IntArray = candidates[: self._n_candidates]
+        return found, query_sq_norm
 
     def neighbours(self, vector: Any) -> IntArray:
         """Training indices of the ``k`` neighbours of an observation vector, nearest first.
@@ -337,32 +369,18 @@ class KNNPolicy:
         :raises DataError: on a wrong shape or a non-finite entry.
         """
         query = self.embed(vector)
-        # One OpenMP thread (a thread-local setting in libgomp): single-threaded, this search
-        # takes about 1 ms; multi-threaded, it waits for preempted threads whenever the cores
-        # are shared (process-pool sweeps, the real-time runner's other threads), which
-        # measured p99 > 100 ms on two busy cores.
-        # The query was validated by embed(): skip scikit-learn's own checks (a third of
-        # its cost at this size).
-        with (
-            self._threads.limit(limits=1, user_api="openmp"),
-            self._sklearn_config(assume_finite=True, skip_parameter_validation=True),
-        ):
-            found = self._index.kneighbors(query[np.newaxis, :], return_distance=False)
-        candidates = np.asarray(found[0], dtype=np.intp)
-        squared = self._squared_distances(candidates, query)
-        order = np.lexsort((candidates, squared))
-        if candidates.size < self.n_samples:
-            # The search's squared distances are off by at most ~n*eps*(|e|^2 + |q|^2)
-            # (expanded form); a row it left out could then tie with the k-th or beat it
-            # only if the farthest candidate is that close to the k-th.
-            tolerance = (
-                4.0 * self.observation_dim * _EPS * (self._max_sq_norm + float(query @ query))
-            )
-            if squared[order[-1]] <= squared[order[self._k - 1]] + tolerance:
-                candidates = np.arange(self.n_samples, dtype=np.intp)
-                squared = self._squared_distances(None, query)
-                order = np.lexsort((candidates, squared))
-        result: IntArray = candidates[order[: self._k]]
+        if self._n_candidates < self.n_samples:
+            candidates, query_sq_norm = self._candidates(query)
+            squared = self._squared_distances(candidates, query)
+            order = np.lexsort((candidates, squared))
+            root_b = self._max_norm + math.sqrt(query_sq_norm)
+            tolerance = self._tolerance_factor * root_b * root_b + self._tolerance_floor
+            # False for a NaN or infinite bound too: then every row is ranked.
+            if squared[order[-1]] > squared[order[self._k - 1]] + tolerance:
+                found: IntArray = candidates[order[: self._k]]
+                return found
+        rows = np.arange(self.n_samples, dtype=np.intp)
+        result: IntArray = rows[np.lexsort((rows, self._squared_distances(None, query)))[: self._k]]
         return result
 
     def predict(self, history: Sequence[Observation]) -> ActionChunk:

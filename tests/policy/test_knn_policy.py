@@ -145,15 +145,12 @@ def test_the_rule_holds_whichever_tied_rows_the_search_proposes(
     observations[30:] = observations[30]
     policy = KNNPolicy.fit(observations, actions, layout, k=5)
 
-    class HighestTiesFirst:
+    def highest_ties_first(query: np.ndarray) -> tuple[np.ndarray, float]:
         """A search that proposes the 21 tied rows with the highest indices."""
+        assert query.shape == (layout.dim,)
+        return np.arange(79, 58, -1), float(query @ query)
 
-        def kneighbors(self, queries: np.ndarray, return_distance: bool) -> np.ndarray:
-            assert queries.shape == (1, layout.dim)
-            assert not return_distance
-            return np.arange(79, 58, -1)[np.newaxis]
-
-    monkeypatch.setattr(policy, "_index", HighestTiesFirst())
+    monkeypatch.setattr(policy, "_candidates", highest_ties_first)
     assert policy.neighbours(observations[30]).tolist() == [30, 31, 32, 33, 34]
 
 

@@ -1,0 +1,165 @@
+"""KNNPolicy's neighbour search against two independent references.
+
+1. scikit-learn's brute-force ``NearestNeighbors`` proposing the ``k + 16`` candidates, with
+   the documented rule on top (re-rank by squared distance then index; rank every row if the
+   candidate list could hide a tie): what KNNPolicy computed before its own search.
+2. A plain full ranking of every row by (squared distance, index).
+
+The data are built to be hard for a candidate search: few distinct values (exact ties),
+duplicated rows, queries on a training row, halfway between two rows, or far outside the data
+(where every distance is nearly the same).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+from sklearn.neighbors import NearestNeighbors
+
+from latsim.policy import KNNPolicy
+from latsim.sensing import ObservationLayout
+
+EXTRA_CANDIDATES = 16
+"""The module docstring's ``k + 16`` candidates."""
+
+
+def rule_squared(embedded: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """The documented squared distance: ``sum_j (e_j - q_j)**2`` summed row-wise by numpy."""
+    result: np.ndarray = np.square(embedded - query).sum(axis=1)
+    return result
+
+
+def scikit_learn_neighbours(embedded: np.ndarray, query: np.ndarray, k: int) -> list[int]:
+    """Candidates from scikit-learn's brute force, then the rule and its tie fallback."""
+    n_rows, n_dims = embedded.shape
+    count = min(n_rows, k + EXTRA_CANDIDATES)
+    index = NearestNeighbors(n_neighbors=count, algorithm="brute").fit(embedded)
+    candidates = index.kneighbors(query[np.newaxis, :], return_distance=False)[0]
+    squared = rule_squared(embedded[candidates], query)
+    order = np.lexsort((candidates, squared))
+    # scikit-learn's expanded-form distances are off by at most ~n eps (|e|^2 + |q|^2).
+    largest = float(np.max(np.square(embedded).sum(axis=1)))
+    tolerance = 4.0 * n_dims * np.finfo(np.float64).eps * (largest + float(query @ query))
+    if count < n_rows and squared[order[-1]] <= squared[order[k - 1]] + tolerance:
+        candidates = np.arange(n_rows)
+        squared = rule_squared(embedded, query)
+        order = np.lexsort((candidates, squared))
+    return [int(i) for i in candidates[order[:k]]]
+
+
+def ranked_neighbours(embedded: np.ndarray, query: np.ndarray, k: int) -> list[int]:
+    """Every row sorted by (squared distance, index); the first ``k``."""
+    squared = rule_squared(embedded, query)
+    return sorted(range(len(embedded)), key=lambda i: (float(squared[i]), i))[:k]
+
+
+@st.composite
+def search_problems(draw: st.DrawFn) -> tuple[KNNPolicy, np.ndarray, np.ndarray]:
+    """A fitted policy, the embedding of its training rows, and a raw query vector."""
+    sizes = draw(st.lists(st.integers(1, 4), min_size=1, max_size=3))
+    layout = ObservationLayout.of(*((f"m{i}", size) for i, size in enumerate(sizes)), anchor="m0")
+    n_dims = layout.dim
+    n_distinct = draw(st.integers(1, 40))
+    values = draw(st.sampled_from(["few integers", "any floats", "normal floats"]))
+    if values == "few integers":
+        elements = st.integers(-2, 2).map(float)
+    else:
+        elements = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)
+    if values == "normal floats":
+        rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+        distinct = rng.normal(size=(n_distinct, n_dims)) * 10.0 ** rng.uniform(-3, 3, n_dims)
+    else:
+        distinct = draw(hnp.arrays(np.float64, (n_distinct, n_dims), elements=elements))
+    n_rows = draw(st.integers(1, 24) | st.integers(25, 120))
+    picks = draw(hnp.arrays(np.intp, n_rows, elements=st.integers(0, len(distinct) - 1)))
+    observations = distinct[picks]
+    k = draw(st.integers(1, min(n_rows, 8)))
+    actions = np.arange(n_rows * 2 * 3, dtype=np.float64).reshape(n_rows, 2, 3)
+    policy = KNNPolicy.fit(observations, actions, layout, k=k)
+    embedded = np.stack([policy.embed(row) for row in observations])
+    kind = draw(st.sampled_from(["training row", "halfway", "random", "far", "far on one axis"]))
+    first = observations[draw(st.integers(0, n_rows - 1))]
+    if kind == "training row":
+        query = first.copy()
+    elif kind == "halfway":
+        query = 0.5 * (first + observations[draw(st.integers(0, n_rows - 1))])
+    elif kind == "far on one axis":
+        # Rows that share this coordinate differ only in terms far below the rounding of the
+        # expanded form, whose error scales with |q|^2.
+        query = first.copy()
+        query[draw(st.integers(0, n_dims - 1))] += draw(st.sampled_from([-1.0, 1.0])) * 10.0 ** (
+            draw(st.integers(2, 9))
+        )
+    else:
+        query = draw(hnp.arrays(np.float64, n_dims, elements=elements))
+        if kind == "far":
+            query = query * 10.0 ** draw(st.integers(2, 8))
+    return policy, embedded, query
+
+
+@given(search_problems())
+def test_neighbours_equal_scikit_learns_brute_force_with_the_exact_rule(
+    problem: tuple[KNNPolicy, np.ndarray, np.ndarray],
+) -> None:
+    policy, embedded, query = problem
+    expected = scikit_learn_neighbours(embedded, policy.embed(query), policy.k)
+    assert policy.neighbours(query).tolist() == expected
+
+
+@given(search_problems())
+def test_neighbours_equal_a_full_ranking_by_squared_distance_then_index(
+    problem: tuple[KNNPolicy, np.ndarray, np.ndarray],
+) -> None:
+    policy, embedded, query = problem
+    expected = ranked_neighbours(embedded, policy.embed(query), policy.k)
+    assert policy.neighbours(query).tolist() == expected
+
+
+@given(
+    st.integers(0, 2**32 - 1),
+    st.integers(40, 200),
+    st.sampled_from([0.0, 1e-9, 1e-3, 1.0, 1e6]),
+)
+def test_high_dimensional_neighbours_equal_both_references(
+    seed: int, n_rows: int, offset: float
+) -> None:
+    # Paper-like shape (many dimensions, most in one block), duplicated rows, queries near a
+    # row: the search and the re-ranking see distances that differ in the last bits.
+    rng = np.random.default_rng(seed)
+    layout = ObservationLayout.of(("pose", 9), ("wrench", 6), ("image", 45))
+    distinct = rng.normal(size=(n_rows // 2 + 1, layout.dim)) * rng.uniform(0.1, 10.0, layout.dim)
+    observations = distinct[rng.integers(0, len(distinct), size=n_rows)]
+    actions = rng.normal(size=(n_rows, 4, 9))
+    policy = KNNPolicy.fit(observations, actions, layout)
+    embedded = np.stack([policy.embed(row) for row in observations])
+    query = observations[rng.integers(n_rows)] + offset * rng.normal(size=layout.dim)
+    embedded_query = policy.embed(query)
+    found = policy.neighbours(query).tolist()
+    assert found == scikit_learn_neighbours(embedded, embedded_query, policy.k)
+    assert found == ranked_neighbours(embedded, embedded_query, policy.k)
+
+
+@given(
+    st.integers(3, 16).map(lambda eighth: 8 * eighth),
+    st.floats(1e-3, 1e3),
+    st.integers(1, 8),
+    st.integers(0, 2**32 - 1),
+)
+def test_rows_all_at_one_distance_from_the_query_are_ranked_by_the_rule(
+    n_rows: int, radius: float, k: int, seed: int
+) -> None:
+    # Rows on a circle around the query, symmetric so that both dimensions normalise alike:
+    # their distances differ in the last bits only, in which the expanded form and the rule
+    # round differently, so the search's candidates are an arbitrary subset of the ties.
+    angles = 2.0 * np.pi * np.arange(n_rows) / n_rows
+    circle = radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    observations = circle[np.random.default_rng(seed).permutation(n_rows)]
+    layout = ObservationLayout.of(("pose", 1), ("other", 1))
+    policy = KNNPolicy.fit(observations, np.zeros((n_rows, 2, 2)), layout, k=k)
+    embedded = np.stack([policy.embed(row) for row in observations])
+    centre = np.zeros(2)
+    found = policy.neighbours(centre).tolist()
+    assert found == scikit_learn_neighbours(embedded, policy.embed(centre), k)
+    assert found == ranked_neighbours(embedded, policy.embed(centre), k)
