@@ -100,21 +100,14 @@ def search_problems(draw: st.DrawFn) -> tuple[KNNPolicy, np.ndarray, np.ndarray]
 
 
 @given(search_problems())
-def test_neighbours_equal_scikit_learns_brute_force_with_the_exact_rule(
+def test_neighbours_equal_scikit_learn_and_a_full_ranking_by_distance_then_index(
     problem: tuple[KNNPolicy, np.ndarray, np.ndarray],
 ) -> None:
     policy, embedded, query = problem
-    expected = scikit_learn_neighbours(embedded, policy.embed(query), policy.k)
-    assert policy.neighbours(query).tolist() == expected
-
-
-@given(search_problems())
-def test_neighbours_equal_a_full_ranking_by_squared_distance_then_index(
-    problem: tuple[KNNPolicy, np.ndarray, np.ndarray],
-) -> None:
-    policy, embedded, query = problem
-    expected = ranked_neighbours(embedded, policy.embed(query), policy.k)
-    assert policy.neighbours(query).tolist() == expected
+    found = policy.neighbours(query).tolist()
+    embedded_query = policy.embed(query)
+    assert found == scikit_learn_neighbours(embedded, embedded_query, policy.k)
+    assert found == ranked_neighbours(embedded, embedded_query, policy.k)
 
 
 @given(
