@@ -5,27 +5,116 @@ rollouts under LAE at 100 ms inference latency (the most inferences per second o
 paper's conditions) with and without camera rendering, and reports how many times faster
 than real time they run on one core.
 
+A second, instrumented rollout per case splits the wall time by component (each timed
+method wrapped with ``perf_counter``), so the report shows where the time goes and which
+part of it does not depend on the plant model or the policy at all.
+
 Run: ``.venv/bin/python benchmarks/bench_sim.py [--repeats N]``
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import tempfile
 import time
+from collections import defaultdict
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import machine, write_section
 
+import latsim.sim.cell as cell_module
+import latsim.sim.runs as runs_module
+from latsim.execution import ExecutorBase
 from latsim.fitting import fit_knn_policy
 from latsim.policy import KNNPolicy
+from latsim.sim.ft_sensor import FTSensorModel
 from latsim.sim.runs import record_demos, run_rollout
 from latsim.sim.scenario import load
+from latsim.sim.trace import TraceRecorder
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "smoke.toml"
+
+# (component, owner, attribute): wall time spent inside owner.attribute is charged to the
+# component, exclusive of the other timed methods it calls.
+TIMED: tuple[tuple[str, Any, str], ...] = (
+    ("plant: controller, contact, F/T input (every 4 ms cycle)", cell_module.Cell, "advance_plant"),
+    ("F/T output samples (60 Hz)", FTSensorModel, "samples_after"),
+    ("camera render", cell_module.Cell, "frame_image"),
+    ("HOG encode", cell_module, "encode_image_hog"),
+    ("observation assembly", cell_module.Cell, "observe"),
+    ("policy: k-NN predict", KNNPolicy, "predict"),
+    ("executor: command, on_chunk, wants_inference", ExecutorBase, "command"),
+    ("executor: command, on_chunk, wants_inference", ExecutorBase, "on_chunk"),
+    ("executor: command, on_chunk, wants_inference", ExecutorBase, "wants_inference"),
+    ("trace rows and table", TraceRecorder, "add"),
+    ("trace rows and table", runs_module, "_finish_trace"),
+)
+FIXED = (
+    "executor: command, on_chunk, wants_inference",
+    "trace rows and table",
+    "SimPy events, EGM loop and glue",
+)
+"""Costs that stay whatever the plant model and the policy cost."""
+
+
+def python_loop_seconds() -> float:
+    """Seconds for a 10-million-step pure-Python integer loop: a yardstick for the machine."""
+    t0 = time.perf_counter()
+    total = 0
+    for i in range(10_000_000):
+        total += i
+    return time.perf_counter() - t0
+
+
+@contextmanager
+def instrumented() -> Iterator[dict[str, float]]:
+    """Charge the wall time of every :data:`TIMED` method to its component while inside,
+    exclusive of the timed methods it calls (the plant runs inside observe, for one)."""
+    spent: dict[str, float] = defaultdict(float)
+    nested: list[float] = []  # per active timed call: time spent in timed calls inside it
+    originals = []
+    for component, owner, name in TIMED:
+        original = getattr(owner, name)
+        originals.append((owner, name, original))
+
+        def timed(
+            *args: Any, _f: Callable[..., Any] = original, _c: str = component, **kwargs: Any
+        ) -> Any:
+            nested.append(0.0)
+            t0 = time.perf_counter()
+            try:
+                return _f(*args, **kwargs)
+            finally:
+                elapsed = time.perf_counter() - t0
+                inside = nested.pop()
+                spent[_c] += elapsed - inside
+                if nested:
+                    nested[-1] += elapsed
+
+        setattr(owner, name, functools.wraps(original)(timed))
+    try:
+        yield spent
+    finally:
+        for owner, name, original in reversed(originals):
+            setattr(owner, name, original)
+
+
+def breakdown(scenario: Any, policy: KNNPolicy, camera: bool) -> tuple[float, dict[str, float]]:
+    """One instrumented rollout: its simulated duration and seconds per component."""
+    with instrumented() as spent:
+        t0 = time.perf_counter()
+        result = run_rollout(scenario, "lae", 0, policy, latency_ms=100, render_camera=camera)
+        wall = time.perf_counter() - t0
+    parts = dict(spent)
+    parts["SimPy events, EGM loop and glue"] = wall - sum(parts.values())
+    return result.outcome.end_s, parts
 
 
 def main() -> None:
@@ -37,7 +126,9 @@ def main() -> None:
         record_demos(scenario, Path(tmp) / "demos")
         fit_knn_policy(Path(tmp) / "demos", Path(tmp) / "policy")
         policy = KNNPolicy.load(Path(tmp) / "policy")
+    loop_s = min(python_loop_seconds() for _ in range(3))
     rows = []
+    splits = []
     for camera in (True, False):
         best = None
         for seed in range(args.repeats):
@@ -53,6 +144,7 @@ def main() -> None:
         assert best is not None
         label = "with camera rendering + HOG" if camera else "without camera rendering"
         rows.append((label, *best))
+        splits.append((label, *breakdown(scenario, policy, camera)))
         print(
             f"{label:32s} {best[0]:6.2f} s simulated in {best[1]:.3f} s: {best[2]:6.0f}x real time"
         )
@@ -60,7 +152,8 @@ def main() -> None:
         "## Simulated rollout speed",
         "",
         f"Command: `.venv/bin/python benchmarks/bench_sim.py --repeats {args.repeats}`  ",
-        f"Machine: {machine()}; one process, one core.  ",
+        f"Machine: {machine()}; one process, one core; a 10-million-step pure-Python loop "
+        f"takes {loop_s:.2f} s here.  ",
         "Rollout: smoke scenario (the paper's cell), k-NN fitted on its 3 demos, LAE at 100 ms "
         "inference latency, until seated; best of the repeats.",
         "",
@@ -69,7 +162,34 @@ def main() -> None:
     ]
     for label, simulated, wall, factor, inferences in rows:
         lines.append(f"| {label} | {simulated:.2f} | {wall:.3f} | {factor:.0f} | {inferences} |")
-    lines += ["", "Targets (issue 4): at least 50x real time with the camera, 500x without."]
+    lines += [
+        "",
+        "Targets (issue 4): at least 50x real time with the camera, 500x without.",
+        "",
+        "Where the time goes (one instrumented rollout per case, seed 0; wall ms per simulated "
+        "second, so 2 ms/s is 500x and 20 ms/s is 50x):",
+        "",
+        "| component | " + " | ".join(label for label, *_ in splits) + " |",
+        "|---|" + "---:|" * len(splits),
+    ]
+    names = list(dict.fromkeys([c for c, _, _ in TIMED] + ["SimPy events, EGM loop and glue"]))
+    for name in names:
+        cells = [f"{1000 * parts.get(name, 0.0) / simulated:.2f}" for _, simulated, parts in splits]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    totals = [1000 * sum(parts.values()) / simulated for _, simulated, parts in splits]
+    lines.append("| **total** | " + " | ".join(f"**{t:.2f}**" for t in totals) + " |")
+    fixed = [
+        1000 * sum(parts.get(name, 0.0) for name in FIXED) / simulated
+        for _, simulated, parts in splits
+    ]
+    lines += [
+        "",
+        "Costs that do not depend on the plant model or the policy (executor, trace, SimPy and "
+        "the EGM loop): " + ", ".join(f"{f:.2f} ms/s" for f in fixed) + "; with a free plant "
+        "and a free policy the rollout could run at most "
+        + ", ".join(f"{1000 / f:.0f}x" for f in fixed)
+        + " real time on this machine.",
+    ]
     write_section("sim", "\n".join(lines))
 
 
