@@ -14,11 +14,19 @@ The paper resizes before converting to grayscale; so do we (the other order is n
 same: it moves up to one pixel in six by one grey level). Resizing uses
 ``cv2.INTER_AREA`` (the paper does not say which filter; area averaging is OpenCV's
 recommended filter for shrinking and avoids aliasing a 320 x 240 frame down to 96 x 96).
+When it shrinks by a factor that is not an integer along both axes (320 x 240 -> 96 x 96:
+10/3 and 5/2), OpenCV's area code sums in float32 for ``uint8`` and for float32 pixels
+alike (``resizeArea_<uchar, float>`` and ``<float, float>`` in ``imgproc/src/resize.cpp``:
+the same weights, the same order of ``sum += pixel * weight``), and the ``uint8`` version,
+which converts each pixel as it reads it, is the slower one. Such frames are therefore
+converted to float32 first, resized, and rounded to ``uint8`` as its ``saturate_cast``
+rounds (half to even, clamped): the same bytes, in about 90 % of the time.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import functools
+from typing import Any, Final
 
 import cv2
 import numpy as np
@@ -100,8 +108,8 @@ def hog_input(image: npt.NDArray[Any]) -> npt.NDArray[np.uint8]:
             "image must have shape (H, W), (H, W, 1), (H, W, 3) BGR or (H, W, 4) BGRA, "
             f"got {image.shape}"
         )
-    size = (HOG_IMAGE_SIZE, HOG_IMAGE_SIZE)
-    resized = cv2.resize(np.ascontiguousarray(image), size, interpolation=cv2.INTER_AREA)
+    resized: npt.NDArray[Any]
+    resized = _resize_area(np.ascontiguousarray(image), HOG_IMAGE_SIZE, HOG_IMAGE_SIZE)
     if resized.ndim == 3 and resized.shape[2] == 1:
         resized = resized[:, :, 0]
     if resized.ndim == 3:
@@ -126,6 +134,32 @@ def encode_image_hog(image: npt.NDArray[Any]) -> FloatArray:
         pixels_per_cell=HOG_PIXELS_PER_CELL,
         cells_per_block=HOG_CELLS_PER_BLOCK,
     )
+
+
+_DBL_EPSILON: Final = float(np.finfo(np.float64).eps)
+
+
+@functools.cache
+def _float_area_is_exact(src_w: int, src_h: int, dst_w: int, dst_h: int) -> bool:
+    """Whether OpenCV resizes ``src -> dst`` with INTER_AREA by its general area code, the
+    same float32 sums for ``uint8`` and float32 pixels (the decisions of ``cv::resize``)."""
+    if src_w < dst_w or src_h < dst_h or (src_w, src_h) == (dst_w, dst_h):
+        return False  # enlarging is bilinear (fixed point for uint8); the same size a copy
+    scale_x, scale_y = 1.0 / (dst_w / src_w), 1.0 / (dst_h / src_h)
+    # integer factors along both axes go to resizeAreaFast_ (integer sums for uint8)
+    return not all(abs(v - round(v)) < _DBL_EPSILON for v in (scale_x, scale_y))
+
+
+def _resize_area(image: npt.NDArray[np.uint8], width: int, height: int) -> npt.NDArray[np.uint8]:
+    """``cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)``, the same bytes
+    (see the module docstring)."""
+    size = (width, height)
+    if not _float_area_is_exact(image.shape[1], image.shape[0], width, height):
+        return np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
+    sums = cv2.resize(image.astype(np.float32), size, interpolation=cv2.INTER_AREA)
+    np.rint(sums, out=sums)  # saturate_cast<uchar>(float): half to even, then clamped
+    np.clip(sums, 0.0, 255.0, out=sums)
+    return sums.astype(np.uint8)
 
 
 def _finite(name: str, value: npt.ArrayLike) -> FloatArray:

@@ -22,10 +22,13 @@ C ``float`` (``cdef float total``), one pixel at a time in row-major order, each
 ``total = (float)((double)total + magnitude)``, and divides in float too. Float64 sums
 (``np.bincount``) change the 600D output by up to 4e-8 to 1.5e-7 on 96 x 96 frames. To be
 identical, :func:`_float32_running_sums` replays exactly that float32 accumulation, one
-pass per rank within a bin (the k-th pixel of every (cell, bin) at once): the Python loop
-runs as many times as the fullest bin of any cell has voting pixels (at most the cell's
-pixel count, 256 for the paper's cells; about 70 on noise, 110 to 130 on the simulator's
-camera frames), each pass three NumPy calls on ``n_cells * orientations`` numbers.
+pass per rank within a bin (the k-th pixel of every (cell, bin) at once), each pass three
+NumPy calls on ``n_cells * orientations`` numbers, as long as more than
+:data:`_PYTHON_TAIL` sums are still running; the few longest sums then finish one pixel
+at a time in Python (a float32 ``array`` does the rounding), where a pass would cost as
+much as five to ten such steps. The fullest bin of a cell has up to the cell's pixel count
+of voting pixels (256 for the paper's cells; about 70 on noise, 110 to 130 on the
+simulator's camera frames), the ninth fullest typically two thirds of that.
 
 For ``uint8`` images the gradients are integers in ``[-255, 255]``, so magnitude and bin
 come from a table over all 511 x 511 gradient pairs, computed once per orientation count
@@ -36,6 +39,7 @@ instead of per pixel per frame.
 from __future__ import annotations
 
 import functools
+from array import array
 from typing import Any, Final
 
 import numpy as np
@@ -62,6 +66,9 @@ _U8_SPAN: Final = 511
 
 _U8_ZERO: Final = 255 * _U8_SPAN + 255
 """Table index of the gradient pair (0, 0)."""
+
+_PYTHON_TAIL: Final = 8
+"""Running sums left to finish in Python once no more than this many are still running."""
 
 IntArray = npt.NDArray[np.intp]
 
@@ -109,8 +116,9 @@ def hog_descriptor(
     # One running sum per (bin, cell), numbered bin-major so that "no bin" (bin n_bins:
     # zero magnitude, or an orientation that rounded up to 180) sorts after every real one.
     # Raveling the region row-major visits each cell's pixels in the Cython loop's order.
-    # uint16 numbers when they fit: NumPy's stable argsort is then a radix sort.
-    chain_type = np.dtype(np.uint16 if (n_bins + 1) * n_cells <= 2**16 else np.intp)
+    # uint8 or uint16 numbers when they fit: NumPy's stable argsort is then a radix sort
+    # (one pass over uint8: the paper's 7 x 36 numbers fit).
+    chain_type = np.dtype(_smallest_uint((n_bins + 1) * n_cells))
     cell = _cell_index(n_cells_row, n_cells_col, cell_rows, cell_cols, chain_type)
     chain: npt.NDArray[np.integer[Any]] = np.asarray(bins[region], dtype=chain_type) * n_cells
     chain += cell
@@ -125,6 +133,13 @@ def hog_descriptor(
         # scikit-image stores the normalised blocks in an array of the image's float type
         features = features.astype(np.float32).astype(np.float64)
     return features
+
+
+def _smallest_uint(count: int) -> type[np.integer[Any]]:
+    """The smallest unsigned type holding ``0 .. count - 1`` (intp beyond 16 bits)."""
+    if count <= 2**8:
+        return np.uint8
+    return np.uint16 if count <= 2**16 else np.intp
 
 
 def _positive_pair(name: str, value: object) -> tuple[int, int]:
@@ -210,7 +225,7 @@ def _uint8_tables(n_bins: int) -> tuple[FloatArray, npt.NDArray[np.integer[Any]]
     magnitude, bins = _skimage_magnitude_and_bin(g_row, g_col, n_bins)
     magnitude_table: FloatArray = magnitude.ravel()
     bin_table: npt.NDArray[np.integer[Any]] = np.asarray(
-        bins.ravel(), dtype=np.uint16 if n_bins < 2**16 else np.intp
+        bins.ravel(), dtype=_smallest_uint(n_bins + 1)
     )
     magnitude_table.setflags(write=False)
     bin_table.setflags(write=False)
@@ -244,22 +259,40 @@ def _float32_running_sums(
     if n_kept == 0:
         return totals
     longest = int(counts.max())
-    # Lay the values out as (chain, rank): a stable sort keeps the given order within each
-    # chain, and dropped chains sort last.
+    # Lay the values out as (rank, chain), each rank one contiguous row: a stable sort keeps
+    # the given order within each chain, and dropped chains sort last.
     order = np.argsort(chain, kind="stable")[:n_kept]
     starts = np.cumsum(counts) - counts
-    offset = np.arange(n_chains) * longest - starts  # flat slot = position + offset[chain]
-    slots = np.arange(n_kept) + np.repeat(offset, counts)
-    by_chain = np.zeros(n_chains * longest, dtype=np.float64)
-    by_chain[slots] = values[order]
+    # flat slot = rank * n_chains + chain = position * n_chains + offset[chain]
+    offset = np.arange(n_chains) - starts * n_chains
+    slots = np.arange(n_kept) * n_chains + np.repeat(offset, counts)
+    flat = np.zeros(longest * n_chains, dtype=np.float64)
+    flat[slots] = values[order]
+    by_rank = flat.reshape(longest, n_chains)
+    # Passes while more than _PYTHON_TAIL chains run: those up to the (tail + 1)-th
+    # longest chain's length.
+    shared = 0
+    if n_chains > _PYTHON_TAIL:
+        shared = int(np.partition(counts, n_chains - 1 - _PYTHON_TAIL)[n_chains - 1 - _PYTHON_TAIL])
     # One step of every chain per pass, the C statement `total += magnitude`: add in
     # float64 (exact inputs: `wide` always holds a float32 value), round to float32, widen
     # back. Chains with fewer values add 0.0, which leaves a float32 total unchanged.
     wide = np.zeros(n_chains, dtype=np.float64)
-    for step in by_chain.reshape(n_chains, longest).T:
-        np.add(wide, step, out=wide)
+    add = np.add
+    for step in by_rank[:shared]:
+        add(wide, step, wide)
         totals[...] = wide
         wide[...] = totals
+    if shared < longest:
+        # The same statement per value: a Python float add is the float64 add, and storing
+        # into a float32 array rounds like the C cast.
+        total = array("f", [0.0])
+        for c in np.flatnonzero(counts > shared).tolist():
+            t = float(totals[c])
+            for v in by_rank[shared : counts[c], c].tolist():
+                total[0] = t + v
+                t = total[0]
+            totals[c] = t
     return totals
 
 
@@ -277,8 +310,10 @@ def _l2_hys_blocks(histogram: FloatArray, block_rows: int, block_cols: int) -> F
     )
     # each row one contiguous block in (block_row, block_col, bin) order: np.sum over a
     # contiguous row adds in the same order as scikit-image's np.sum over one block
+    # (np.add.reduce is what np.sum calls, and np.square what ** 2 calls, without the
+    # Python layers around them)
     blocks = windows.reshape(n_blocks_row * n_blocks_col, -1)
-    out = blocks / np.sqrt(np.sum(blocks**2, axis=1, keepdims=True) + _EPS**2)
+    out = blocks / np.sqrt(np.add.reduce(np.square(blocks), axis=1, keepdims=True) + _EPS**2)
     out = np.minimum(out, _CLIP)
-    out = out / np.sqrt(np.sum(out**2, axis=1, keepdims=True) + _EPS**2)
+    out = out / np.sqrt(np.add.reduce(np.square(out), axis=1, keepdims=True) + _EPS**2)
     return np.asarray(out.ravel(), dtype=np.float64)

@@ -252,19 +252,30 @@ class CameraParams:
 class _BoxArrays:
     """Boxes as stacked arrays for vectorised transforms."""
 
-    __slots__ = ("axes", "center", "colors", "corners", "face_centers", "half", "layer", "normals")
+    __slots__ = (
+        "axes",
+        "center",
+        "colors",
+        "corners",
+        "face_centers",
+        "half",
+        "layer",
+        "normals",
+        "offsets",
+    )
 
     def __init__(self, boxes: Sequence[Box], light: FloatArray, ambient: float) -> None:
         n = len(boxes)
         rot = np.array([b.rotation_matrix() for b in boxes]).reshape(n, 3, 3)
-        self.axes = rot.transpose(0, 2, 1)  # axes[b, a] = box axis a in the world
+        self.axes: FloatArray = rot.transpose(0, 2, 1)  # axes[b, a] = box axis a in the world
         self.center = np.array([b.center for b in boxes], dtype=np.float64).reshape(n, 3)
         self.half = np.array([b.size for b in boxes], dtype=np.float64).reshape(n, 3) / 2.0
         self.layer = np.array([b.layer for b in boxes], dtype=np.int64)
         local = _SIGNS[None, :, :] * self.half[:, None, :]
-        self.corners = np.einsum("bij,bkj->bki", rot, local) + self.center[:, None, :]
-        self.normals = np.einsum("bij,fj->bfi", rot, _NORMALS)
-        self.face_centers = self.corners[:, _FACES, :].mean(axis=2)
+        self.offsets: FloatArray = np.einsum("bij,bkj->bki", rot, local)  # corners - center
+        self.corners: FloatArray = self.offsets + self.center[:, None, :]
+        self.normals: FloatArray = np.einsum("bij,fj->bfi", rot, _NORMALS)
+        self.face_centers: FloatArray = self.corners[:, _FACES, :].mean(axis=2)
         shade = ambient + (1.0 - ambient) * np.clip(self.normals @ light, 0.0, None)
         base = np.array([b.color for b in boxes], dtype=np.float64).reshape(n, 1, 3)
         self.colors: list[list[tuple[float, float, float]]] = [
@@ -278,11 +289,44 @@ class _BoxArrays:
     def merged(self, other: _BoxArrays) -> _BoxArrays:
         """These boxes followed by *other*'s."""
         out = object.__new__(_BoxArrays)
-        for name in ("axes", "center", "half", "layer", "corners", "normals", "face_centers"):
+        for name in _ARRAY_FIELDS:
             setattr(out, name, np.concatenate((getattr(self, name), getattr(other, name))))
         out.colors = self.colors + other.colors
         return out
 
+    def moved(self, centers: FloatArray, static: _BoxArrays, template: _BoxArrays) -> _BoxArrays:
+        """*static* followed by these boxes moved to *centers* ``(n, 3)`` (same rotations).
+
+        *template* is ``static.merged(self)`` (or ``self`` when *static* is empty): its
+        pose-free arrays are shared. Each array equals that of building the moved boxes
+        afresh and merging them after *static*: the corners are the same sums of the same
+        rotated offsets and centres.
+        """
+        corners = self.offsets + centers[:, None, :]
+        # .mean(axis=2) as NumPy computes it: the sum, then a division by the count
+        face_centers = np.add.reduce(corners[:, _FACES, :], axis=2) / 4
+        out = object.__new__(_BoxArrays)
+        out.axes, out.half, out.layer = template.axes, template.half, template.layer
+        out.normals, out.offsets, out.colors = template.normals, template.offsets, template.colors
+        if len(static):
+            out.center = np.concatenate((static.center, centers))
+            out.corners = np.concatenate((static.corners, corners))
+            out.face_centers = np.concatenate((static.face_centers, face_centers))
+        else:
+            out.center, out.corners, out.face_centers = centers, corners, face_centers
+        return out
+
+
+_ARRAY_FIELDS: Final = (
+    "axes",
+    "center",
+    "half",
+    "layer",
+    "offsets",
+    "corners",
+    "normals",
+    "face_centers",
+)
 
 _SEPARATION_EPS: Final[float] = 1e-7
 """Boxes closer than this (metres) along an axis count as touching, hence separated."""
@@ -298,14 +342,17 @@ def _draw_order(boxes: _BoxArrays, eye: FloatArray) -> list[int]:
     """
     n = len(boxes)
     local = (boxes.axes @ (eye - boxes.center)[:, :, None])[:, :, 0]
-    distance = np.linalg.norm(np.maximum(np.abs(local) - boxes.half, 0.0), axis=1).tolist()
+    outside = np.maximum(np.abs(local) - boxes.half, 0.0)
+    # np.linalg.norm(outside, axis=1), spelt out as it computes it (without its overhead)
+    distance = np.sqrt(np.add.reduce(outside * outside, axis=1)).tolist()
     layer = boxes.layer.tolist()
     if n == 1:
         return [0]
     proj = (boxes.axes.reshape(3 * n, 3) @ boxes.corners.reshape(8 * n, 3).T).reshape(n, 3, n, 8)
     lo, hi = proj.min(axis=3), proj.max(axis=3)  # [owner, axis, box]
-    diag = np.arange(n)
-    own_lo, own_hi = lo[diag, :, diag][:, :, None], hi[diag, :, diag][:, :, None]  # (n, 3, 1)
+    # the owner's own extent along its axes, (n, 3, 1)
+    own_lo = lo.diagonal(axis1=0, axis2=2).T[:, :, None]
+    own_hi = hi.diagonal(axis1=0, axis2=2).T[:, :, None]
     cam = (boxes.axes @ eye)[:, :, None]  # [owner, axis, 1]
     eps = _SEPARATION_EPS
     # Planes of the owner o against every other box k: o below k, or k below o.
@@ -315,15 +362,16 @@ def _draw_order(boxes: _BoxArrays, eye: FloatArray) -> list[int]:
     first = o_first | k_first.T  # first[p, q]: p must be drawn before q
     first &= ~first.T  # contradictory pairs (touching along two axes) give no constraint
     layers = boxes.layer
+    # (no box comes before itself: the diagonal is False either way)
     first = np.where(layers[:, None] == layers[None, :], first, layers[:, None] < layers[None, :])
-    np.fill_diagonal(first, False)
     waiting = first.sum(axis=0).tolist()
-    successors = [np.flatnonzero(row).tolist() for row in first]
+    successors = [[q for q, edge in enumerate(row) if edge] for row in first.tolist()]
+    keys = [(layer[k], -distance[k], k) for k in range(n)]
     remaining = set(range(n))
     order: list[int] = []
     while remaining:
         ready = [b for b in remaining if waiting[b] == 0] or list(remaining)
-        b = min(ready, key=lambda k: (layer[k], -distance[k], k))
+        b = min(ready, key=keys.__getitem__)
         order.append(b)
         remaining.discard(b)
         for q in successors[b]:
@@ -333,6 +381,8 @@ def _draw_order(boxes: _BoxArrays, eye: FloatArray) -> list[int]:
 
 def _clip_near(points: list[list[float]], near: float) -> list[list[float]]:
     """Sutherland-Hodgman: the part of a polygon (camera frame) with z >= near."""
+    if all(point[2] >= near for point in points):
+        return points
     out: list[list[float]] = []
     count = len(points)
     for i in range(count):
@@ -347,7 +397,10 @@ def _clip_near(points: list[list[float]], near: float) -> list[list[float]]:
 
 
 def _clip_rect(points: list[Point2], lo: Point2, hi: Point2) -> list[Point2]:
-    """Sutherland-Hodgman against the rectangle ``lo <= (u, v) <= hi``."""
+    """Sutherland-Hodgman against the rectangle ``lo <= (u, v) <= hi``.
+
+    An edge that every point is inside of changes nothing and is skipped.
+    """
     for axis, bound, keep_below in (
         (0, lo[0], False),
         (0, hi[0], True),
@@ -356,12 +409,14 @@ def _clip_rect(points: list[Point2], lo: Point2, hi: Point2) -> list[Point2]:
     ):
         if not points:
             break
+        inside = [(pt[axis] <= bound if keep_below else pt[axis] >= bound) for pt in points]
+        if all(inside):
+            continue
         out: list[tuple[float, float]] = []
         count = len(points)
         for i in range(count):
             a, b = points[i], points[(i + 1) % count]
-            a_in = a[axis] <= bound if keep_below else a[axis] >= bound
-            b_in = b[axis] <= bound if keep_below else b[axis] >= bound
+            a_in, b_in = inside[i], inside[(i + 1) % count]
             if a_in:
                 out.append(a)
             if a_in != b_in:
@@ -379,7 +434,20 @@ class CameraRenderer:
     :param rng: the only source of randomness (lighting jitter and pixel noise).
     """
 
-    __slots__ = ("_background", "_guard", "_light", "_noise", "_params", "_rng", "_static")
+    __slots__ = (
+        "_background",
+        "_center",
+        "_center_array",
+        "_focal",
+        "_guard",
+        "_guard_arrays",
+        "_light",
+        "_moving",
+        "_noise",
+        "_params",
+        "_rng",
+        "_static",
+    )
 
     def __init__(
         self, params: CameraParams, scene: Sequence[Box], rng: np.random.Generator
@@ -395,6 +463,14 @@ class CameraRenderer:
         # coordinates, and the cut cannot change pixels inside the image.
         self._guard: tuple[Point2, Point2] = ((-w, -h), (2.0 * w, 2.0 * h))
         self._noise: tuple[UInt8Array, UInt8Array] | None = None
+        self._center = params.principal_point()
+        self._center_array = np.array(self._center)
+        self._focal = np.array((params.fx, params.fy))
+        self._guard_arrays = (np.array(self._guard[0], float), np.array(self._guard[1], float))
+        # The dynamic boxes of the last frame, less their positions: (their size, rotation,
+        # colour and layer; their arrays; those merged after the static ones). A held stud
+        # only moves, so its rotated corners, normals and shades are computed once.
+        self._moving: tuple[tuple[object, ...], _BoxArrays, _BoxArrays] | None = None
 
     @property
     def params(self) -> CameraParams:
@@ -413,14 +489,24 @@ class CameraRenderer:
         """
         T = as_se3(T_wc, "camera pose T_wc")
         image = self._background.copy()
-        boxes = self._static
-        if dynamic:
-            moving = _BoxArrays(tuple(dynamic), self._light, self._params.ambient)
-            boxes = boxes.merged(moving) if len(boxes) else moving
+        boxes = self._scene_boxes(dynamic) if dynamic else self._static
         self._draw(image, T, boxes)
         if effects:
             image = self.apply_effects(image)
         return image
+
+    def _scene_boxes(self, dynamic: Sequence[Box]) -> _BoxArrays:
+        """The static boxes followed by *dynamic*."""
+        key = tuple((b.size, b.rotation, b.color, b.layer) for b in dynamic)
+        if self._moving is None or self._moving[0] != key:
+            moving = _BoxArrays(tuple(dynamic), self._light, self._params.ambient)
+            template = self._static.merged(moving) if len(self._static) else moving
+            self._moving = (key, moving, template)
+            return template
+        _, moving, template = self._moving
+        n = len(dynamic)
+        centers = np.array([b.center for b in dynamic], dtype=np.float64).reshape(n, 3)
+        return moving.moved(centers, self._static, template)
 
     def project(self, T_wc: PoseLike, points_world: npt.ArrayLike) -> FloatArray:
         """Pixel coordinates ``(N, 2)`` of world points (NaN for points behind the near plane).
@@ -471,12 +557,14 @@ class CameraRenderer:
         if self._noise is None:
             p = self._params
             shape = (p.height + _NOISE_PAD, p.width + _NOISE_PAD, 3)
-            field = np.rint(self._rng.standard_normal(shape, dtype=np.float32) * p.noise_std)
-            field = np.clip(field, -255, 255)
-            self._noise = (
-                np.ascontiguousarray(np.maximum(field, 0), dtype=np.uint8),
-                np.ascontiguousarray(np.maximum(-field, 0), dtype=np.uint8),
-            )
+            field = self._rng.standard_normal(shape, dtype=np.float32)
+            np.multiply(field, p.noise_std, out=field)
+            np.rint(field, out=field)
+            # the positive and the negative part, each at most 255
+            part = np.clip(field, 0.0, 255.0)
+            positive = part.astype(np.uint8)
+            np.clip(np.negative(field, out=field), 0.0, 255.0, out=part)
+            self._noise = (positive, part.astype(np.uint8))
         return self._noise
 
     def _draw(self, image: UInt8Array, T: FloatArray, boxes: _BoxArrays) -> None:
@@ -488,39 +576,38 @@ class CameraRenderer:
         visible = np.einsum("bfi,bfi->bf", boxes.normals, boxes.face_centers - eye) < 0.0
         order = _draw_order(boxes, eye)
         cam = (boxes.corners - eye) @ R  # (B, 8, 3) in the camera frame
-        z = cam[..., 2]
-        near = p.near_m
-        safe_z = np.where(z >= near, z, 1.0)
-        cx, cy = p.principal_point()
-        u = p.fx * cam[..., 0] / safe_z + cx
-        v = p.fy * cam[..., 1] / safe_z + cy
-        (glo_u, glo_v), (ghi_u, ghi_v) = self._guard
-        inside = (z >= near) & (u >= glo_u) & (u <= ghi_u) & (v >= glo_v) & (v <= ghi_v)
-        fixed = np.rint(np.stack((np.where(inside, u, 0.0), np.where(inside, v, 0.0)), -1) * 16)
-        fixed_pts = fixed.astype(np.int32)  # (B, 8, 2)
-        simple = inside[:, _FACES].all(axis=2) & visible  # (B, 6)
+        z = cam[..., 2:]
+        in_front = z >= p.near_m
+        # (u, v) = (fx x / z + cx, fy y / z + cy), both at once
+        uv = cam[..., :2] * self._focal / np.where(in_front, z, 1.0) + self._center_array
+        lo, hi = self._guard_arrays
+        inside = (in_front[..., 0] & (uv >= lo).all(axis=-1)) & (uv <= hi).all(axis=-1)
+        fixed = np.rint(np.where(inside[..., None], uv, 0.0) * 16)
+        face_pts = fixed.astype(np.int32).take(_FACES, axis=1)  # (B, 6, 4, 2), C order
+        simple_list = (inside.take(_FACES, axis=1).all(axis=2) & visible).tolist()  # (B, 6)
         visible_list = visible.tolist()
-        simple_list = simple.tolist()
+        fill = cv2.fillConvexPoly
         for b in order:
             colors = boxes.colors[b]
+            box_visible, box_simple = visible_list[b], simple_list[b]
             for f in range(6):
-                if not visible_list[b][f]:
+                if not box_visible[f]:
                     continue
-                if simple_list[b][f]:
-                    pts = fixed_pts[b, _FACES[f]]
+                if box_simple[f]:
+                    pts = face_pts[b, f]
                 else:
                     clipped = self._clip_face(cam[b, _FACES[f]].tolist())
                     if clipped is None:
                         continue
                     pts = clipped
-                cv2.fillConvexPoly(image, pts, colors[f], cv2.LINE_AA, _SHIFT)
+                fill(image, pts, colors[f], cv2.LINE_AA, _SHIFT)
 
     def _clip_face(self, corners_cam: list[list[float]]) -> npt.NDArray[np.int32] | None:
         p = self._params
         polygon = _clip_near(corners_cam, p.near_m)
         if len(polygon) < 3:
             return None
-        cx, cy = p.principal_point()
+        cx, cy = self._center
         uv = [(p.fx * x / z + cx, p.fy * y / z + cy) for x, y, z in polygon]
         lo, hi = self._guard
         uv = _clip_rect(uv, lo, hi)

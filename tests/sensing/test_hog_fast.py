@@ -15,7 +15,13 @@ from skimage.feature import hog
 
 from latsim.errors import ConfigError, DataError
 from latsim.sensing import encode_image_hog, hog_input
-from latsim.sensing.hog import _bin_edges, _float32_running_sums, _uint8_tables, hog_descriptor
+from latsim.sensing.hog import (
+    _PYTHON_TAIL,
+    _bin_edges,
+    _float32_running_sums,
+    _uint8_tables,
+    hog_descriptor,
+)
 
 PAPER = {"orientations": 6, "pixels_per_cell": (16, 16), "cells_per_block": (2, 2)}
 
@@ -235,6 +241,30 @@ def test_float32_running_sums_replay_the_c_loop(seed: int, n: int, n_chains: int
             expected[c] = np.float32(float(expected[c]) + v)  # C: total += magnitude
     got = _float32_running_sums(chain, values, n_chains)
     assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, expected)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(_PYTHON_TAIL + 1, 80), st.integers(0, 12))
+def test_float32_running_sums_finish_the_longest_chains_like_the_rest(
+    seed: int, n_chains: int, n_long: int
+) -> None:
+    # Many short chains and a few long ones: NumPy passes while more than _PYTHON_TAIL
+    # chains run, then the longest finish value by value; every chain still replays the C
+    # loop (values like HOG magnitudes, 1 to 360, so the totals reach 2^15).
+    rng = np.random.default_rng(seed)
+    lengths = rng.integers(0, 40, n_chains)
+    lengths[rng.choice(n_chains, size=min(n_long, n_chains), replace=False)] += rng.integers(
+        1, 200, min(n_long, n_chains)
+    )
+    chain = rng.permutation(np.repeat(np.arange(n_chains), lengths))
+    chain = np.concatenate([chain, np.full(5, n_chains)])  # dropped values too
+    values = rng.uniform(1.0, 360.0, chain.size)
+    expected = np.zeros(n_chains, dtype=np.float32)
+    for c, v in zip(chain.tolist(), values.tolist(), strict=True):
+        if c < n_chains:
+            expected[c] = np.float32(float(expected[c]) + v)
+    got = _float32_running_sums(chain.astype(np.uint16), values, n_chains)
     np.testing.assert_array_equal(got, expected)
 
 

@@ -5,8 +5,11 @@ from __future__ import annotations
 import math
 import time
 
+import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from latsim.errors import DataError
 from latsim.sensing import (
@@ -17,6 +20,7 @@ from latsim.sensing import (
     encode_wrench,
     hog_input,
 )
+from latsim.sensing.encoders import _float_area_is_exact, _resize_area
 
 
 def test_hog_of_a_320x240_bgr_frame_has_600_dims() -> None:
@@ -71,6 +75,42 @@ def test_hog_resizes_before_grayscale_like_the_paper() -> None:
     gray = hog_input(frame)
     assert int(gray[0, 0]) == round(0.114 * 200)
     assert int(gray[0, 95]) == 0
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.sampled_from([(240, 320), (96, 96), (192, 288), (97, 301), (60, 40), (480, 640), (100, 96)]),
+    st.sampled_from([None, 1, 3, 4]),
+    st.sampled_from(["noise", "flat", "two-level", "extremes"]),
+)
+def test_the_resize_is_opencvs_inter_area_byte_for_byte(
+    seed: int, shape: tuple[int, int], channels: int | None, kind: str
+) -> None:
+    # Shrinking by non-integer factors goes through float32 pixels; integer factors,
+    # enlarging and the same size straight to OpenCV. Either way: cv2.resize's bytes.
+    rng = np.random.default_rng(seed)
+    full = shape if channels is None else (*shape, channels)
+    if kind == "noise":
+        image = rng.integers(0, 256, full, dtype=np.uint8)
+    elif kind == "flat":  # sums of equal pixels: weights summing to 1 up to float32 error
+        image = np.full(full, int(rng.integers(0, 256)), dtype=np.uint8)
+    elif kind == "two-level":
+        image = (rng.integers(0, 2, full) * int(rng.integers(1, 256))).astype(np.uint8)
+    else:
+        image = rng.choice(np.array([0, 1, 254, 255], dtype=np.uint8), full)
+    want = cv2.resize(image, (96, 96), interpolation=cv2.INTER_AREA)
+    got = _resize_area(image, 96, 96)
+    assert got.dtype == np.uint8
+    np.testing.assert_array_equal(got, want)
+
+
+def test_the_camera_frame_size_takes_the_float32_resize() -> None:
+    assert _float_area_is_exact(320, 240, 96, 96)
+    assert not _float_area_is_exact(192, 288, 96, 96)  # factors 2 and 3: integer box sums
+    assert not _float_area_is_exact(60, 40, 96, 96)  # enlarging
+    assert not _float_area_is_exact(96, 96, 96, 96)
+    assert _float_area_is_exact(96, 100, 96, 96)  # one axis shrinks by 1.04
 
 
 @pytest.mark.parametrize(

@@ -13,6 +13,10 @@ from latsim.sim.camera import (
     CameraParams,
     CameraRenderer,
     QRMonitor,
+    _BoxArrays,
+    _clip_near,
+    _clip_rect,
+    _draw_order,
     held_stud_box,
     lap_joint_scene,
     parse_qr_time,
@@ -218,3 +222,175 @@ def test_lap_joint_scene_builds_the_slot_from_its_parameters() -> None:
     assert {round(w.center[1] - 2.0, 6) for w in (wall_a, wall_b)} == {-0.0355, 0.0355}
     lap = lap_joint_scene(slot_width_m=0.2)  # wider than the stud: no side walls
     assert len(lap) == 3
+
+
+# -- the renderer's fast paths against the straightforward computations they replace --------
+
+
+def reference_draw_order(boxes: _BoxArrays, eye: np.ndarray) -> list[int]:
+    """The painter's order written with whole-matrix NumPy steps (the renderer's first
+    implementation): the same separation tests, then a topological sort."""
+    n = len(boxes)
+    local = (boxes.axes @ (eye - boxes.center)[:, :, None])[:, :, 0]
+    distance = np.linalg.norm(np.maximum(np.abs(local) - boxes.half, 0.0), axis=1).tolist()
+    layer = boxes.layer.tolist()
+    if n == 1:
+        return [0]
+    proj = (boxes.axes.reshape(3 * n, 3) @ boxes.corners.reshape(8 * n, 3).T).reshape(n, 3, n, 8)
+    lo, hi = proj.min(axis=3), proj.max(axis=3)
+    diag = np.arange(n)
+    own_lo, own_hi = lo[diag, :, diag][:, :, None], hi[diag, :, diag][:, :, None]
+    cam = (boxes.axes @ eye)[:, :, None]
+    eps = 1e-7
+    o_below, k_below = own_hi <= lo + eps, hi <= own_lo + eps
+    o_first = np.any((o_below & (cam >= lo - eps)) | (k_below & (cam <= hi + eps)), axis=1)
+    k_first = np.any((o_below & (cam <= own_hi + eps)) | (k_below & (cam >= own_lo - eps)), axis=1)
+    first = o_first | k_first.T
+    first &= ~first.T
+    layers = boxes.layer
+    first = np.where(layers[:, None] == layers[None, :], first, layers[:, None] < layers[None, :])
+    np.fill_diagonal(first, False)
+    waiting = first.sum(axis=0).tolist()
+    successors = [np.flatnonzero(row).tolist() for row in first]
+    remaining = set(range(n))
+    order: list[int] = []
+    while remaining:
+        ready = [b for b in remaining if waiting[b] == 0] or list(remaining)
+        b = min(ready, key=lambda k: (layer[k], -distance[k], k))
+        order.append(b)
+        remaining.discard(b)
+        for q in successors[b]:
+            waiting[q] -= 1
+    return order
+
+
+def random_boxes(rng: np.random.Generator, n: int) -> list[Box]:
+    """Boxes that often touch or stack (snapped positions), some rotated, on three layers."""
+    boxes = []
+    for _ in range(n):
+        center = tuple((rng.integers(-4, 5, 3) * 0.05).tolist())
+        size = tuple((rng.integers(1, 4, 3) * 0.05).tolist())
+        rotation = None if rng.random() < 0.6 else so3_exp(rng.normal(0.0, 1.0, 3))
+        layer = int(rng.choice([-1, 0, 0, 0, 1]))
+        boxes.append(Box(center, size, rotation, (100, 150, 200), layer))
+    return boxes
+
+
+def test_draw_order_equals_the_whole_matrix_reference() -> None:
+    rng = np.random.default_rng(7)
+    light = np.array(CameraParams().light_direction)
+    scenes = [list(lap_joint_scene()), list(lap_joint_scene(yaw_rad=0.4))]
+    scenes += [random_boxes(rng, int(rng.integers(1, 9))) for _ in range(150)]
+    for scene in scenes:
+        boxes = _BoxArrays(scene, light, 0.45)
+        for _ in range(4):
+            eye = rng.normal(0.0, 0.6, 3)
+            assert _draw_order(boxes, eye) == reference_draw_order(boxes, eye)
+
+
+def same_floats(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("static", [lap_joint_scene(), ()])
+def test_moved_dynamic_boxes_equal_boxes_built_afresh(static: tuple[Box, ...]) -> None:
+    light = np.array(CameraParams().light_direction)
+    rotation = so3_exp(np.array([0.1, -0.2, 0.3]))
+    first = [
+        Box((0.0, 0.0, 0.1), (0.045, 0.095, 0.4)),
+        Box((0.1, 0.0, 0.2), (0.1, 0.1, 0.1), rotation),
+    ]
+    moving = _BoxArrays(first, light, 0.45)
+    static_arrays = _BoxArrays(static, light, 0.45)
+    template = static_arrays.merged(moving) if static else moving
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        moved = [Box(tuple(rng.normal(0.0, 0.2, 3).tolist()), b.size, b.rotation) for b in first]
+        centers = np.array([b.center for b in moved], dtype=np.float64)
+        got = moving.moved(centers, static_arrays, template)
+        fresh = _BoxArrays(moved, light, 0.45)
+        want = static_arrays.merged(fresh) if static else fresh
+        for name in ("axes", "center", "half", "layer", "corners", "normals", "face_centers"):
+            assert same_floats(getattr(got, name), getattr(want, name)), name
+        assert got.axes.strides == want.axes.strides  # the same memory layout for BLAS
+        assert got.colors == want.colors
+
+
+def test_a_renderer_reusing_the_held_stud_draws_what_a_fresh_one_draws() -> None:
+    scene = lap_joint_scene()
+    warm = renderer(scene)
+    rng = np.random.default_rng(2)
+    for k in range(12):
+        T_stud = np.eye(4)
+        T_stud[:3, 3] = (-0.05 + 0.01 * k, rng.normal(0.0, 0.01), 0.06 - 0.005 * k)
+        if k == 6:  # a rotated stud (another shape key), then back to the upright one
+            T_stud[:3, :3] = so3_exp(np.array([0.0, 0.0, 0.3]))
+        dynamic = (held_stud_box(T_stud, length_m=0.2),)
+        T = ABOVE_SLOT.copy()
+        T[:3, 3] += rng.normal(0.0, 0.02, 3)
+        np.testing.assert_array_equal(
+            warm.render(T, dynamic, effects=False),
+            renderer(scene).render(T, dynamic, effects=False),
+        )
+
+
+def reference_clip_near(points: list[list[float]], near: float) -> list[list[float]]:
+    out: list[list[float]] = []
+    for i in range(len(points)):
+        a, b = points[i], points[(i + 1) % len(points)]
+        if a[2] >= near:
+            out.append(a)
+        if (a[2] >= near) != (b[2] >= near):
+            s = (near - a[2]) / (b[2] - a[2])
+            out.append([a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1]), near])
+    return out
+
+
+def reference_clip_rect(
+    points: list[tuple[float, float]], lo: tuple[float, float], hi: tuple[float, float]
+) -> list[tuple[float, float]]:
+    edges = ((0, lo[0], False), (0, hi[0], True), (1, lo[1], False), (1, hi[1], True))
+    for axis, bound, keep_below in edges:
+        out: list[tuple[float, float]] = []
+        for i in range(len(points)):
+            a, b = points[i], points[(i + 1) % len(points)]
+            a_in = a[axis] <= bound if keep_below else a[axis] >= bound
+            b_in = b[axis] <= bound if keep_below else b[axis] >= bound
+            if a_in:
+                out.append(a)
+            if a_in != b_in:
+                s = (bound - a[axis]) / (b[axis] - a[axis])
+                out.append((a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1])))
+        points = out
+    return points
+
+
+def test_polygon_clipping_equals_clipping_against_every_edge() -> None:
+    rng = np.random.default_rng(3)
+    lo, hi = (-320, -240), (640.0, 480.0)
+    for _ in range(400):
+        n = int(rng.integers(3, 8))
+        scale = float(rng.choice([100.0, 400.0, 2000.0]))
+        quad = [tuple(v) for v in (rng.normal(160.0, scale, (n, 2))).tolist()]
+        assert _clip_rect(list(quad), lo, hi) == reference_clip_rect(list(quad), lo, hi)
+        corners = rng.normal(0.0, 1.0, (n, 3)).tolist()
+        if rng.random() < 0.3:
+            for c in corners:
+                c[2] = abs(c[2]) + 0.02  # all in front: returned as they are
+        assert _clip_near(corners, 0.01) == reference_clip_near(corners, 0.01)
+
+
+@pytest.mark.parametrize("noise_std", [2.5, 0.4, 90.0, 400.0])
+def test_noise_field_is_the_rounded_scaled_normals_split_by_sign(noise_std: float) -> None:
+    p = CameraParams(noise_std=noise_std)
+    positive, negative = CameraRenderer(p, (), np.random.default_rng(5))._noise_field()
+    shape = (p.height + 64, p.width + 64, 3)
+    field = np.rint(np.random.default_rng(5).standard_normal(shape, dtype=np.float32) * noise_std)
+    field = np.clip(field, -255, 255)
+    for got, want in ((positive, np.maximum(field, 0)), (negative, np.maximum(-field, 0))):
+        assert got.dtype == np.uint8
+        assert got.flags["C_CONTIGUOUS"]
+        np.testing.assert_array_equal(got, want.astype(np.uint8))
+    if noise_std > 100.0:
+        assert positive.max() == 255
+        assert negative.max() == 255
