@@ -6,9 +6,12 @@ and rewrites only that, so benchmarks can run in any order.
 
 from __future__ import annotations
 
+import gc
 import os
 import platform
 import re
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +30,23 @@ def machine() -> str:
     """One line naming the machine a figure was measured on."""
     cpu = platform.processor() or platform.machine()
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+def time_calls_ns(calls: int, work: Callable[[int], object], *, warmup: int = 50) -> np.ndarray:
+    """Nanoseconds of each of *calls* calls ``work(i)`` (``i`` = 0, 1, ...), timed one by one
+    with the garbage collector off, after *warmup* untimed calls ``work(0..warmup-1)``."""
+    for i in range(warmup):
+        work(i)
+    samples = np.empty(calls, dtype=np.int64)
+    gc.disable()
+    try:
+        for i in range(calls):
+            t0 = time.perf_counter_ns()
+            work(i)
+            samples[i] = time.perf_counter_ns() - t0
+    finally:
+        gc.enable()
+    return samples
 
 
 def percentiles_us(samples_ns: np.ndarray) -> dict[str, float]:

@@ -17,10 +17,8 @@ skips it).
 from __future__ import annotations
 
 import argparse
-import gc
 import os
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -28,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _report import machine, percentiles_us, write_section
+from _report import machine, percentiles_us, time_calls_ns, write_section
 
 from latsim.sensing import encode_image_hog
 from latsim.sim.cell import Cell, spawn_generators
@@ -56,19 +54,9 @@ def demo_cell() -> Cell:
 
 def timed(indices: list[int], repeats: int, work: Callable[[int], object]) -> np.ndarray:
     """Nanoseconds of each call ``work(i)``, every index *repeats* times, after one pass."""
-    for i in indices:
-        work(i)
-    samples = np.empty(repeats * len(indices), dtype=np.int64)
-    gc.disable()
-    try:
-        for k in range(samples.size):
-            i = indices[k % len(indices)]
-            t0 = time.perf_counter_ns()
-            work(i)
-            samples[k] = time.perf_counter_ns() - t0
-    finally:
-        gc.enable()
-    return samples
+    return time_calls_ns(
+        repeats * len(indices), lambda k: work(indices[k % len(indices)]), warmup=len(indices)
+    )
 
 
 def main() -> None:

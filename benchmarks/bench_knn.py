@@ -15,18 +15,16 @@ Run: ``.venv/bin/python benchmarks/bench_knn.py [--calls N]``; the section
 from __future__ import annotations
 
 import argparse
-import gc
 import os
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _report import machine, percentiles_us, write_section
+from _report import machine, percentiles_us, time_calls_ns, write_section
 
 from latsim.chunk import FloatArray
 from latsim.policy import KNNPolicy, Observation
@@ -65,22 +63,6 @@ def synthetic_demos(rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
     return np.vstack(observations), np.concatenate(actions)
 
 
-def timed(calls: int, work: Callable[[int], object]) -> np.ndarray:
-    """Nanoseconds of each of *calls* calls ``work(i)`` after 50 warm-up calls."""
-    for i in range(50):
-        work(i)
-    samples = np.empty(calls, dtype=np.int64)
-    gc.disable()
-    try:
-        for i in range(calls):
-            t0 = time.perf_counter_ns()
-            work(i)
-            samples[i] = time.perf_counter_ns() - t0
-    finally:
-        gc.enable()
-    return samples
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--calls", type=int, default=2000, help="timed calls per figure")
@@ -102,10 +84,10 @@ def main() -> None:
     ]
     load = os.getloadavg()[0]
     rows: list[tuple[str, dict[str, float]]] = []
-    knn = percentiles_us(timed(args.calls, lambda i: policy.predict([queries[i]])))
+    knn = percentiles_us(time_calls_ns(args.calls, lambda i: policy.predict([queries[i]])))
     rows.append(("`KNNPolicy.predict` (615-D, N = 2600, k = 5)", knn))
     frames = rng.integers(0, 256, size=(8, 240, 320, 3), dtype=np.uint8)
-    hog = percentiles_us(timed(args.calls, lambda i: encode_image_hog(frames[i % 8])))
+    hog = percentiles_us(time_calls_ns(args.calls, lambda i: encode_image_hog(frames[i % 8])))
     rows.append(("`encode_image_hog` (320 x 240 BGR frame -> 600-D)", hog))
 
     def full_inference(i: int) -> object:
@@ -113,7 +95,7 @@ def main() -> None:
         vector[DIM + 6 :] = encode_image_hog(frames[i % 8])
         return policy.predict([Observation(queries[i].t_obs, vector, queries[i].anchor)])
 
-    full = percentiles_us(timed(args.calls, full_inference))
+    full = percentiles_us(time_calls_ns(args.calls, full_inference))
     rows.append(("HOG + normalise + query (`predict`): one full inference", full))
     for label, f in rows:
         print(f"{label:55s} p50 {f['p50'] / 1e3:6.3f} ms  p99 {f['p99'] / 1e3:6.3f} ms")
