@@ -34,7 +34,7 @@ import simpy
 
 from latsim.chunk import ActionChunk, FloatArray
 from latsim.execution import ExecutorBase
-from latsim.geometry import compensate_gravity, compensate_gravity_batch
+from latsim.geometry import compensate_gravity_batch
 from latsim.geometry.pose import pose7_to_pose9
 from latsim.policy import Observation, Policy
 from latsim.sensing import encode_image_hog
@@ -172,6 +172,13 @@ class Cell:
         self.payload_mass = scenario.ft.payload_mass_kg
         self.payload_com = np.array(scenario.ft.payload_com_m, dtype=np.float64)
         self.sensor_height = scenario.task.sensor_above_tip_m
+        # The tool never rotates, so the payload's weight seen by the sensor is one constant
+        # wrench (the closed form uses only the sensor's orientation): the observations and
+        # the recorded streams are compensated by subtracting exactly the same numbers.
+        at_origin = self.sensor_pose(np.zeros(3))[np.newaxis]
+        self.gravity_in_sensor: FloatArray = -compensate_gravity_batch(
+            np.zeros((1, 6)), self.payload_mass, self.payload_com, at_origin
+        )[0]
         self.renderer = CameraRenderer(scenario.camera, self._scene(), self.rng["camera"])
         setup = scenario.setup
         # the tool never rotates, so the camera's pose relative to the TCP is one constant
@@ -399,10 +406,7 @@ class Cell:
         tcp = self.pose_stream.values[-1]
         pose9 = pose7_to_pose9(np.concatenate([tcp, TOOL_QUATERNION]))
         if self.wrench_stream.values:
-            raw = self.wrench_stream.values[-1]
-            wrench = compensate_gravity(
-                raw, self.payload_mass, self.payload_com, self.sensor_pose(tcp)
-            )
+            wrench = self.wrench_stream.values[-1] - self.gravity_in_sensor
         else:
             wrench = np.zeros(6)
         index = self.latest_frame_index(now)
@@ -426,9 +430,7 @@ class Cell:
         samples = self.ft.samples_after(-math.inf)
         times = np.array([s.t_capture for s in samples])
         raw = np.array([s.wrench for s in samples]).reshape(-1, 6)
-        # the sensor pose at each sample: orientation is constant, so only R matters
-        poses = np.repeat(self.sensor_pose(np.zeros(3))[np.newaxis], len(samples), axis=0)
-        return times, compensate_gravity_batch(raw, self.payload_mass, self.payload_com, poses)
+        return times, raw - self.gravity_in_sensor
 
 
 def record_command(

@@ -8,11 +8,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from latsim.data import list_episodes, read_episode
+from latsim.geometry import gravity_wrench_in_sensor
 from latsim.policy import KNNPolicy
+from latsim.sim.cell import Cell, ExecutorDevice
 from latsim.sim.path_policy import PathPolicy
-from latsim.sim.runs import record_demo, run_rollout
+from latsim.sim.runs import make_rollout_executor, record_demo, run_rollout
 from latsim.sim.scenario import Scenario
 from latsim.sim.trace import read_trace
 
@@ -95,6 +99,25 @@ def test_a_timed_out_rollout_is_a_recorded_failure(smoke: Scenario) -> None:
     assert result.outcome.reason == "timeout"
     assert result.metadata["success"] is False
     assert result.outcome.completion_s is None
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.tuples(*[st.floats(-0.5, 0.5) for _ in range(3)]))
+def test_the_constant_gravity_wrench_is_the_papers_compensation_at_any_position(
+    smoke: Scenario, tcp: tuple[float, float, float]
+) -> None:
+    # The tool never rotates, so the cell subtracts one precomputed wrench; it must equal
+    # the paper's adjoint-based compensation at every TCP position.
+    device = ExecutorDevice(
+        make_rollout_executor(smoke, "lae"), path_policy(smoke), smoke.inference.model()
+    )
+    cell = Cell(smoke, 0, device)
+    ft = smoke.ft
+    expected = gravity_wrench_in_sensor(
+        ft.payload_mass_kg, ft.payload_com_m, cell.sensor_pose(np.array(tcp))
+    )
+    np.testing.assert_allclose(cell.gravity_in_sensor, expected, rtol=0, atol=1e-9)
+    assert abs(cell.gravity_in_sensor[2]) > 1.0  # the payload weighs something
 
 
 def test_first_inference_waits_only_for_the_stream_latencies(smoke: Scenario) -> None:
