@@ -34,6 +34,8 @@ paper: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_executors.py
 	$(BIN)/python benchmarks/bench_knn.py
+	$(BIN)/python benchmarks/bench_camera.py
+	$(BIN)/python benchmarks/bench_ft.py --report
 	$(BIN)/python benchmarks/bench_sim.py
 
 clean:

@@ -1,8 +1,10 @@
 """Cost of the simulated F/T sensor in a rollout's call pattern.
 
 The cell calls ``FTSensorModel.update`` after every 4 ms controller cycle and
-``FTSensorModel.samples_after`` at every 60 Hz output tick (each read then processes one
-output period of 50 internal 3 kHz samples). This replays that pattern for 18 s of
+``FTSensorModel.samples_after`` whenever an observation is assembled: every 100 ms at the
+paper's shortest inference latency, so each read processes 6 output periods of 50 internal
+3 kHz samples (``--read-every 1`` replays one read per 60 Hz period, the worst case). This
+replays that pattern for 18 s of
 simulated time with the smoke scenario's sensor parameters and a contact load that
 sweeps Fx through the 330 N range (so some periods saturate), and reports the best of
 ``--repeats`` runs: total seconds per rollout and microseconds per call.
@@ -34,7 +36,7 @@ CYCLE_TICKS = 12  # 4 ms at the sensor's 3 kHz
 R_TOOL = np.diag([1.0, -1.0, -1.0])
 
 
-def rollout(params: FTSensorParams) -> tuple[float, float, int, int]:
+def rollout(params: FTSensorParams, read_every: int) -> tuple[float, float, int, int]:
     """One simulated rollout: seconds in update and in samples_after, and call counts."""
     model = FTSensorModel(params, np.random.default_rng(0))
     spo = params.samples_per_output
@@ -54,6 +56,8 @@ def rollout(params: FTSensorParams) -> tuple[float, float, int, int]:
             t_update += clock() - start
             updates += 1
             cycle += 1
+        if (period + 1) % read_every:
+            continue
         start = clock()
         samples = model.samples_after(recorded)
         t_read += clock() - start
@@ -65,15 +69,21 @@ def rollout(params: FTSensorParams) -> tuple[float, float, int, int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=15, help="rollouts; the best counts")
+    parser.add_argument(
+        "--read-every", type=int, default=6, help="output periods per samples_after read"
+    )
     parser.add_argument("--report", action="store_true", help="rewrite reports/benchmarks.md")
     args = parser.parse_args()
     params = load(SCENARIO).ft
-    runs = [rollout(params) for _ in range(args.repeats + 1)][1:]  # the first one warms up
+    # the first run warms up
+    runs = [rollout(params, args.read_every) for _ in range(args.repeats + 1)][1:]
     t_update, t_read, updates, reads = min(runs, key=lambda r: r[0] + r[1])
     lines = [
         "## F/T sensor model (`benchmarks/bench_ft.py`)",
         "",
-        f"Machine: {machine()}. {SECONDS:g} s simulated, best of {args.repeats} runs.",
+        f"Command: `.venv/bin/python benchmarks/bench_ft.py --read-every {args.read_every} "
+        f"--report`. Machine: {machine()}. {SECONDS:g} s simulated, one read per "
+        f"{args.read_every} output periods, best of {args.repeats} runs.",
         "",
         "| call | calls | total (s) | per call (us) |",
         "|---|---:|---:|---:|",
