@@ -138,8 +138,8 @@ class Cell:
     :param scenario: every parameter.
     :param seed: seeds the run's single generator (children per component).
     :param device: the teleop or executor device answering EGM.
-    :param render_camera: render frames for inference (False feeds a constant zero HOG,
-        for speed benchmarks and tests that do not need vision).
+    :param render_camera: render frames for inference (False feeds a constant zero HOG and
+        records no frames, for speed benchmarks, probes and tests that do not need vision).
     """
 
     def __init__(
@@ -355,7 +355,9 @@ class Cell:
 
     def run(self) -> RunOutcome:
         """Run until the stud is seated, the device finishes or the timeout; return how."""
-        self.env.process(self._sensors())
+        if self.render_camera:
+            # without the camera no frame is ever consumed: no frame instants to record
+            self.env.process(self._sensors())
         self.env.process(self._egm())
         self.env.run(until=self._done)
         assert self.outcome is not None
