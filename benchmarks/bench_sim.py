@@ -40,12 +40,14 @@ from latsim.sim.scenario import load
 from latsim.sim.trace import TraceRecorder
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "smoke.toml"
+SEED = 0
+"""The rollout timed (it seats the stud in both cases)."""
 
 # (component, owner, attribute): wall time spent inside owner.attribute is charged to the
 # component, exclusive of the other timed methods it calls.
 TIMED: tuple[tuple[str, Any, str], ...] = (
     ("plant: controller, contact, F/T input (every 4 ms cycle)", cell_module.Cell, "advance_plant"),
-    ("F/T output samples (60 Hz)", FTSensorModel, "samples_after"),
+    ("F/T output samples (read once per observation)", FTSensorModel, "samples_after"),
     ("camera render", cell_module.Cell, "frame_image"),
     ("HOG encode", cell_module, "encode_image_hog"),
     ("observation assembly", cell_module.Cell, "observe"),
@@ -110,7 +112,7 @@ def breakdown(scenario: Any, policy: KNNPolicy, camera: bool) -> tuple[float, di
     """One instrumented rollout: its simulated duration and seconds per component."""
     with instrumented() as spent:
         t0 = time.perf_counter()
-        result = run_rollout(scenario, "lae", 0, policy, latency_ms=100, render_camera=camera)
+        result = run_rollout(scenario, "lae", SEED, policy, latency_ms=100, render_camera=camera)
         wall = time.perf_counter() - t0
     parts = dict(spent)
     parts["SimPy events, EGM loop and glue"] = wall - sum(parts.values())
@@ -131,10 +133,11 @@ def main() -> None:
     splits = []
     for camera in (True, False):
         best = None
-        for seed in range(args.repeats):
+        for _ in range(args.repeats):
+            # the same rollout every time: the repeats differ only by the machine's noise
             t0 = time.perf_counter()
             result = run_rollout(
-                scenario, "lae", seed, policy, latency_ms=100, render_camera=camera
+                scenario, "lae", SEED, policy, latency_ms=100, render_camera=camera
             )
             wall = time.perf_counter() - t0
             simulated = result.outcome.end_s
@@ -144,7 +147,12 @@ def main() -> None:
         assert best is not None
         label = "with camera rendering + HOG" if camera else "without camera rendering"
         rows.append((label, *best))
-        splits.append((label, *breakdown(scenario, policy, camera)))
+        # the instrumented run with the least total: the one least disturbed by the machine
+        simulated, parts = min(
+            (breakdown(scenario, policy, camera) for _ in range(args.repeats)),
+            key=lambda split: sum(split[1].values()),
+        )
+        splits.append((label, simulated, parts))
         print(
             f"{label:32s} {best[0]:6.2f} s simulated in {best[1]:.3f} s: {best[2]:6.0f}x real time"
         )
@@ -154,8 +162,8 @@ def main() -> None:
         f"Command: `.venv/bin/python benchmarks/bench_sim.py --repeats {args.repeats}`  ",
         f"Machine: {machine()}; one process, one core; a 10-million-step pure-Python loop "
         f"takes {loop_s:.2f} s here.  ",
-        "Rollout: smoke scenario (the paper's cell), k-NN fitted on its 3 demos, LAE at 100 ms "
-        "inference latency, until seated; best of the repeats.",
+        f"Rollout: smoke scenario (the paper's cell), k-NN fitted on its 3 demos, LAE at 100 ms "
+        f"inference latency, seed {SEED}, until seated; best of the repeats.",
         "",
         "| case | simulated (s) | wall (s) | x real time | inferences |",
         "|---|---:|---:|---:|---:|",
@@ -166,8 +174,8 @@ def main() -> None:
         "",
         "Targets (issue 4): at least 50x real time with the camera, 500x without.",
         "",
-        "Where the time goes (one instrumented rollout per case, seed 0; wall ms per simulated "
-        "second, so 2 ms/s is 500x and 20 ms/s is 50x):",
+        "Where the time goes (the same rollout instrumented, the least disturbed of the "
+        "repeats; wall ms per simulated second, so 2 ms/s is 500x and 20 ms/s is 50x):",
         "",
         "| component | " + " | ".join(label for label, *_ in splits) + " |",
         "|---|" + "---:|" * len(splits),
