@@ -60,6 +60,20 @@ def percentiles_us(samples_ns: np.ndarray) -> dict[str, float]:
     }
 
 
+def percentile_table_ms(rows: list[tuple[str, dict[str, float]]]) -> list[str]:
+    """Markdown table lines: one row per (label, :func:`percentiles_us` figures), in ms."""
+    lines = [
+        "| operation | p50 (ms) | p90 (ms) | p99 (ms) | max (ms) |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for label, f in rows:
+        lines.append(
+            f"| {label} | {f['p50'] / 1e3:.3f} | {f['p90'] / 1e3:.3f} | {f['p99'] / 1e3:.3f} "
+            f"| {f['max'] / 1e3:.2f} |"
+        )
+    return lines
+
+
 def write_section(name: str, body: str, report: Path = REPORT) -> None:
     """Replace (or append) the section *name* of the report with *body*, atomically."""
     start, end = f"<!-- bench:{name} -->", f"<!-- /bench:{name} -->"

@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _report import machine, percentiles_us, time_calls_ns, write_section
+from _report import machine, percentile_table_ms, percentiles_us, time_calls_ns, write_section
 
 from latsim.sensing import encode_image_hog
 from latsim.sim.cell import Cell, spawn_generators
@@ -96,14 +96,8 @@ def main() -> None:
         f"Frames: {len(indices)} of the {count} camera poses of the smoke scenario's "
         f"demonstration 0, evenly spaced, {args.repeats} timed calls each.",
         "",
-        "| operation | p50 (ms) | p90 (ms) | p99 (ms) | max (ms) |",
-        "|---|---:|---:|---:|---:|",
+        *percentile_table_ms(rows),
     ]
-    for label, f in rows:
-        lines.append(
-            f"| {label} | {f['p50'] / 1e3:.3f} | {f['p90'] / 1e3:.3f} | {f['p99'] / 1e3:.3f} "
-            f"| {f['max'] / 1e3:.2f} |"
-        )
     lines += [
         "",
         f"{FRAMES_PER_ROLLOUT} observations, about one 20 s camera rollout's inferences: "

@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _report import machine, percentiles_us, time_calls_ns, write_section
+from _report import machine, percentile_table_ms, percentiles_us, time_calls_ns, write_section
 
 from latsim.chunk import FloatArray
 from latsim.policy import KNNPolicy, Observation
@@ -113,14 +113,8 @@ def main() -> None:
         f"{layout.dim}-D ({' + '.join(map(str, layout.sizes))}), chunks {TP} x {DIM}; "
         f"{args.calls} calls per row, each timed alone on a fresh observation.",
         "",
-        "| operation | p50 (ms) | p90 (ms) | p99 (ms) | max (ms) |",
-        "|---|---:|---:|---:|---:|",
+        *percentile_table_ms(rows),
     ]
-    for label, f in rows:
-        lines.append(
-            f"| {label} | {f['p50'] / 1e3:.3f} | {f['p90'] / 1e3:.3f} | {f['p99'] / 1e3:.3f} "
-            f"| {f['max'] / 1e3:.2f} |"
-        )
     lines += [
         "",
         f"Target: one full inference (HOG + normalise + query) at most {TARGET_MS:g} ms per "
