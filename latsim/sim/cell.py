@@ -331,15 +331,17 @@ class Cell:
             next_frame += self.frame_ticks
 
     def _receive_wrench(self, now: float) -> None:
-        """Put every F/T sample captured by *now* into the delayed wrench stream.
+        """Put every F/T sample of the controller cycles completed by *now* into the delayed
+        wrench stream (reading in batches, once per observation, is much cheaper than once
+        per output period).
 
-        The sample at a tick needs the load at that tick, so the plant runs through the
-        controller cycle containing *now*; never past the next EGM instant (a cycle
-        boundary), so no setpoint sent later can act on it. Reading the sensor in batches
-        (once per observation) is much cheaper than once per output period.
+        The plant never runs past *now* here, so frames filmed later still see the state of
+        their own last cycle. A sample needs the load of the cycle containing it, so one
+        captured in the cycle still running at *now* is read at the next call; it can be
+        visible by *now* only if the wrench latency is shorter than one controller cycle
+        (4 ms; the paper's cell has exactly 4 ms), and then it arrives up to a cycle late.
         """
-        tick = seconds_to_ticks(now, what="wrench read time")
-        self.advance_plant(-(-tick // self.cycle_ticks) * self.cycle_ticks)
+        self.advance_plant(seconds_to_ticks(now, what="wrench read time"))
         samples = self.ft.samples_after(self._ft_recorded_until)
         if samples:
             capture = self.wrench_stream.capture

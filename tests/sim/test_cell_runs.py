@@ -120,6 +120,33 @@ def test_the_constant_gravity_wrench_is_the_papers_compensation_at_any_position(
     assert abs(cell.gravity_in_sensor[2]) > 1.0  # the payload weighs something
 
 
+def test_reading_the_wrench_never_runs_the_plant_past_now(
+    smoke: Scenario, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # With a normal latency, chunks arrive between controller cycles; the observation
+    # assembled then must not advance the plant beyond that instant (frames filmed later
+    # would otherwise see a state from their future).
+    jittered = replace(
+        smoke,
+        inference=replace(smoke.inference, kind="normal", latency_ms=100.0, std_ms=7.0),
+        setup=replace(smoke.setup, timeout_s=3.0),
+    )
+    original = Cell._receive_wrench
+    checked = []
+
+    def receive(cell: Cell, now: float) -> None:
+        original(cell, now)
+        checked.append(now)
+        assert cell.controller.time_s <= now + 1e-12
+
+    monkeypatch.setattr(Cell, "_receive_wrench", receive)
+    result = run_rollout(jittered, "lae", 0, path_policy(jittered))
+    arrivals = stream(result.table, "inference")["t_arrival"].to_numpy()
+    off_cycle = np.abs(arrivals / 0.004 - np.round(arrivals / 0.004)) > 1e-6
+    assert off_cycle.sum() > 5  # the case this test is about did happen
+    assert len(checked) >= len(arrivals)
+
+
 def test_first_inference_waits_only_for_the_stream_latencies(smoke: Scenario) -> None:
     # Without the camera, inference needs a pose and a wrench: the samples captured at t = 0
     # are received after their latencies, so it starts at the first EGM instant after both.
