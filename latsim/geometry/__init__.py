@@ -18,6 +18,7 @@ from latsim.geometry.gravity import (
     compensate_gravity,
     compensate_gravity_batch,
     gravity_wrench_in_sensor,
+    gravity_wrench_in_sensor_batch,
     gravity_wrench_in_world,
 )
 from latsim.geometry.pose import (
@@ -62,6 +63,7 @@ __all__ = [
     "compensate_gravity",
     "compensate_gravity_batch",
     "gravity_wrench_in_sensor",
+    "gravity_wrench_in_sensor_batch",
     "gravity_wrench_in_world",
     "matrix_from_pose9",
     "matrix_to_rot6d",

@@ -105,14 +105,27 @@ def compensate_gravity_batch(
     :param T_wf: shape ``(N, 4, 4)``.
     :returns: shape ``(N, 6)``.
     """
-    mass, gravity = _check_scalars(mass_kg, g)
-    c = as_float_array("centre of mass", com_sensor, (3,))
     readings = as_float_array("measured wrenches", measured, (None, 6))
     poses = as_float_array("sensor poses", T_wf, (len(readings), 4, 4))
+    return readings - gravity_wrench_in_sensor_batch(mass_kg, com_sensor, poses, g)
+
+
+def gravity_wrench_in_sensor_batch(
+    mass_kg: float, com_sensor: npt.ArrayLike, T_wf: npt.ArrayLike, g: float = DEFAULT_GRAVITY
+) -> FloatArray:
+    """``fF_g`` at ``N`` sensor poses by the closed form ``[R^T f_g; c x R^T f_g]``; it
+    depends on the orientations only.
+
+    :param T_wf: shape ``(N, 4, 4)``.
+    :returns: shape ``(N, 6)``, ``[f; m]`` in ``{f}``.
+    """
+    mass, gravity = _check_scalars(mass_kg, g)
+    c = as_float_array("centre of mass", com_sensor, (3,))
+    poses = as_float_array("sensor poses", T_wf, (None, 4, 4))
     f_g = np.array((0.0, 0.0, -mass * gravity))
     f_sensor = np.asarray(np.einsum("nki,k->ni", poses[:, :3, :3], f_g), dtype=np.float64)
     m_sensor = np.cross(c, f_sensor)
-    return readings - np.concatenate((f_sensor, m_sensor), axis=1)
+    return np.concatenate((f_sensor, m_sensor), axis=1)
 
 
 @dataclass(frozen=True, slots=True)

@@ -41,6 +41,7 @@ import hashlib
 import json
 import math
 import os
+import threading
 import zipfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -80,6 +81,8 @@ PAPER_DT = 0.1
 _EXTRA_CANDIDATES = 16
 _EPS = float(np.finfo(np.float64).eps)
 _SMALLEST_SUBNORMAL = float(np.finfo(np.float64).smallest_subnormal)
+_BLAS_LIMIT_LOCK = threading.Lock()
+"""Held while a query limits BLAS to one thread (the limit is process-wide)."""
 
 
 def _training_array(value: Any, name: str, ndim: int) -> FloatArray:
@@ -354,8 +357,10 @@ class KNNPolicy:
         # One BLAS thread (a process-wide limit, restored on exit): multi-threaded, the product
         # waits for preempted threads whenever the cores are shared (process-pool sweeps, the
         # real-time runner's other threads). N = 2600 on 2 cores, the other one busy: p50 16 ms
-        # against 1 ms on one thread. The limit itself costs 20-50 us per call.
-        with self._blas.limit(limits=1):
+        # against 1 ms on one thread. The limit itself costs 20-50 us per call. The lock
+        # keeps concurrent queries from saving each other's limit as the value to restore
+        # (which would leave BLAS single-threaded for good).
+        with _BLAS_LIMIT_LOCK, self._blas.limit(limits=1):
             products = self._embedded @ query
             query_sq_norm = float(query @ query)
         approximate = self._sq_norms - 2.0 * products

@@ -140,7 +140,7 @@ _DBL_EPSILON: Final = float(np.finfo(np.float64).eps)
 
 
 @functools.cache
-def _float_area_is_exact(src_w: int, src_h: int, dst_w: int, dst_h: int) -> bool:
+def _opencv_uses_general_area(src_w: int, src_h: int, dst_w: int, dst_h: int) -> bool:
     """Whether OpenCV resizes ``src -> dst`` with INTER_AREA by its general area code, the
     same float32 sums for ``uint8`` and float32 pixels (the decisions of ``cv::resize``)."""
     if src_w < dst_w or src_h < dst_h or (src_w, src_h) == (dst_w, dst_h):
@@ -154,7 +154,7 @@ def _resize_area(image: npt.NDArray[np.uint8], width: int, height: int) -> npt.N
     """``cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)``, the same bytes
     (see the module docstring)."""
     size = (width, height)
-    if not _float_area_is_exact(image.shape[1], image.shape[0], width, height):
+    if not _opencv_uses_general_area(image.shape[1], image.shape[0], width, height):
         return np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
     sums = cv2.resize(image.astype(np.float32), size, interpolation=cv2.INTER_AREA)
     np.rint(sums, out=sums)  # saturate_cast<uchar>(float): half to even, then clamped

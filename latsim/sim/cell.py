@@ -34,7 +34,7 @@ import simpy
 
 from latsim.chunk import ActionChunk, FloatArray
 from latsim.execution import ExecutorBase
-from latsim.geometry import compensate_gravity_batch
+from latsim.geometry import gravity_wrench_in_sensor_batch
 from latsim.geometry.pose import pose7_to_pose9
 from latsim.policy import Observation, Policy
 from latsim.sensing import encode_image_hog
@@ -44,7 +44,13 @@ from latsim.sim.controller import EgmControllerModel
 from latsim.sim.ft_sensor import FTSensorModel
 from latsim.sim.latency import LatencyModel
 from latsim.sim.scenario import Scenario
-from latsim.sim.ticks import TICKS_PER_SECOND, ceil_ticks, seconds_to_ticks, whole_multiple
+from latsim.sim.ticks import (
+    TICKS_PER_SECOND,
+    ceil_ticks,
+    floor_ticks,
+    seconds_to_ticks,
+    whole_multiple,
+)
 from latsim.sim.trace import TraceRecorder
 
 TOOL_ROTATION: FloatArray = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
@@ -176,8 +182,8 @@ class Cell:
         # wrench (the closed form uses only the sensor's orientation): the observations and
         # the recorded streams are compensated by subtracting exactly the same numbers.
         at_origin = self.sensor_pose(np.zeros(3))[np.newaxis]
-        self.gravity_in_sensor: FloatArray = -compensate_gravity_batch(
-            np.zeros((1, 6)), self.payload_mass, self.payload_com, at_origin
+        self.gravity_in_sensor: FloatArray = gravity_wrench_in_sensor_batch(
+            self.payload_mass, self.payload_com, at_origin
         )[0]
         self.renderer = CameraRenderer(scenario.camera, self._scene(), self.rng["camera"])
         setup = scenario.setup
@@ -341,7 +347,7 @@ class Cell:
         visible by *now* only if the wrench latency is shorter than one controller cycle
         (4 ms; the paper's cell has exactly 4 ms), and then it arrives up to a cycle late.
         """
-        self.advance_plant(seconds_to_ticks(now, what="wrench read time"))
+        self.advance_plant(floor_ticks(now, what="wrench read time"))
         samples = self.ft.samples_after(self._ft_recorded_until)
         if samples:
             capture = self.wrench_stream.capture

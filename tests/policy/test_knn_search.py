@@ -12,7 +12,12 @@ duplicated rows, queries on a training row, halfway between two rows, or far out
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
@@ -156,3 +161,51 @@ def test_rows_all_at_one_distance_from_the_query_are_ranked_by_the_rule(
     found = policy.neighbours(centre).tolist()
     assert found == scikit_learn_neighbours(embedded, policy.embed(centre), k)
     assert found == ranked_neighbours(embedded, policy.embed(centre), k)
+
+
+_CONCURRENT_QUERIES = """
+import threading
+import numpy as np
+from threadpoolctl import threadpool_info
+from latsim.policy import KNNPolicy
+from latsim.sensing import ObservationLayout
+
+def blas_threads():
+    return sorted(int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas")
+
+rng = np.random.default_rng(0)
+layout = ObservationLayout.of(("pose", 9), ("wrench", 6), ("image", 45))
+policy = KNNPolicy.fit(rng.normal(size=(500, 60)), rng.normal(size=(500, 4, 9)), layout)
+queries = rng.normal(size=(100, 60))
+
+def work():
+    for _ in range(80):
+        for query in queries:
+            policy.neighbours(query)
+
+before = blas_threads()
+threads = [threading.Thread(target=work) for _ in range(2)]
+for thread in threads:
+    thread.start()
+for thread in threads:
+    thread.join()
+print(before, "|", blas_threads())
+"""
+
+
+def test_concurrent_queries_leave_the_blas_thread_count_as_it_was() -> None:
+    # The one-thread limit around the product is process-wide; queries from several threads
+    # must not save each other's limit as the value to restore (without the policy's lock
+    # this ends with BLAS at one thread). A fresh interpreter: which BLAS libraries are
+    # loaded (scikit-learn, imported above, brings its own) changes the odds of the race.
+    done = subprocess.run(
+        [sys.executable, "-c", _CONCURRENT_QUERIES],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
+    )
+    before, after = (json.loads(part) for part in done.stdout.split("|"))
+    if max(before) < 2:
+        pytest.skip("BLAS runs on one thread here: there is no limit to restore")
+    assert after == before

@@ -20,7 +20,7 @@ from latsim.sensing import (
     encode_wrench,
     hog_input,
 )
-from latsim.sensing.encoders import _float_area_is_exact, _resize_area
+from latsim.sensing.encoders import _opencv_uses_general_area, _resize_area
 
 
 def test_hog_of_a_320x240_bgr_frame_has_600_dims() -> None:
@@ -106,11 +106,11 @@ def test_the_resize_is_opencvs_inter_area_byte_for_byte(
 
 
 def test_the_camera_frame_size_takes_the_float32_resize() -> None:
-    assert _float_area_is_exact(320, 240, 96, 96)
-    assert not _float_area_is_exact(192, 288, 96, 96)  # factors 2 and 3: integer box sums
-    assert not _float_area_is_exact(60, 40, 96, 96)  # enlarging
-    assert not _float_area_is_exact(96, 96, 96, 96)
-    assert _float_area_is_exact(96, 100, 96, 96)  # one axis shrinks by 1.04
+    assert _opencv_uses_general_area(320, 240, 96, 96)
+    assert not _opencv_uses_general_area(192, 288, 96, 96)  # factors 2 and 3: integer box sums
+    assert not _opencv_uses_general_area(60, 40, 96, 96)  # enlarging
+    assert not _opencv_uses_general_area(96, 96, 96, 96)
+    assert _opencv_uses_general_area(96, 100, 96, 96)  # one axis shrinks by 1.04
 
 
 @pytest.mark.parametrize(
