@@ -518,7 +518,6 @@ class ContactModel:
         "_broad",
         "_c_opr",
         "_cc",
-        "_coef",
         "_ct",
         "_fmu_k",
         "_fmu_s",
@@ -552,7 +551,6 @@ class ContactModel:
         self._params = params
         self._mass = params.distal_mass_kg
         self._c_opr = params.opr_damping_n_s_per_m
-        self._coef: dict[tuple[float, float, int], tuple[float, ...]] = {}
         # Without contact the modes are the unit's branches only: one assembly per branch
         # triple, so its memoised coefficients serve every free-space piece.
         self._free: dict[tuple[int, int, int], _Assembly] = {}
@@ -951,19 +949,11 @@ class ContactModel:
 
     def _axis_coefficients(self, asm: _Assembly, ticks: int) -> tuple[tuple[float, ...], ...]:
         """The three axes' transition coefficients over *ticks* with the modes of *asm*."""
-        cache = self._coef
         c_o = self._c_opr
-        trio = []
-        for i in range(3):
-            k = asm.unit_k[i] + asm.stiffness[i]
-            c = c_o + asm.damping[i]
-            key = (k, c, ticks)
-            coef = cache.get(key)
-            if coef is None:
-                coef = _coefficients(self._mass, k, c, ticks)
-                cache[key] = coef
-            trio.append(coef)
-        return tuple(trio)
+        return tuple(
+            _coefficients(self._mass, asm.unit_k[i] + asm.stiffness[i], c_o + asm.damping[i], ticks)
+            for i in range(3)
+        )
 
     # ------------------------------------------------------------------ helpers
 
