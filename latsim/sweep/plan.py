@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import dataclass
-from typing import Any
 
-from latsim.config import to_mapping
+from latsim.sim.keys import demos_key, policy_key
 from latsim.sim.scenario import Scenario
+
+__all__ = ["RunSpec", "demo_specs", "demos_key", "policy_key", "rollout_specs"]
 
 
 @dataclass(frozen=True, slots=True, order=True)
@@ -48,24 +47,3 @@ def rollout_specs(scenario: Scenario) -> list[RunSpec]:
         for strategy in experiment.strategies
         for seed in range(experiment.rollouts)
     ]
-
-
-def demos_key(scenario: Scenario) -> str:
-    """Content hash of everything that shapes the demonstrations (not the sweep's rollouts,
-    the inference latency or the executors), so changing those reuses the cached demos."""
-    mapping = to_mapping(scenario)
-    for key in ("name", "description", "inference", "execution", "policy"):
-        mapping.pop(key, None)
-    experiment = dict(mapping.pop("experiment"))
-    mapping["demos"] = {k: experiment[k] for k in ("demos", "demo_seed")}
-    return _digest(mapping)
-
-
-def _digest(mapping: dict[str, Any]) -> str:
-    text = json.dumps(mapping, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def policy_key(scenario: Scenario) -> str:
-    """Content hash of the demonstrations and the policy's own parameters."""
-    return _digest({"demos": demos_key(scenario), "policy": to_mapping(scenario.policy)})
