@@ -6,7 +6,8 @@
     ├── ConfigError(ValueError)        bad scenario, parameter or file contents
     ├── InvalidChunkError(ValueError)  an action chunk that cannot be executed
     ├── TimeWentBackwards(ValueError)  a clock or executor asked to move back in time
-    └── DataError(ValueError)          a dataset, episode or trace that is malformed
+    ├── DataError(ValueError)          a dataset, episode or trace that is malformed
+    └── Interrupted                    SIGINT / SIGTERM stopped a long command cleanly
 
 Every message says what was expected and what was found.
 """
@@ -32,3 +33,20 @@ class TimeWentBackwards(LatsimError, ValueError):
 
 class DataError(LatsimError, ValueError):
     """A dataset, episode or trace on disk is missing, incomplete or malformed."""
+
+
+class Interrupted(LatsimError):
+    """A signal (SIGINT or SIGTERM) stopped a command after it cleaned up.
+
+    :param signal_number: the signal that arrived.
+    :param message: one line for the user, e.g. how to resume.
+    """
+
+    def __init__(self, signal_number: int, message: str = "") -> None:
+        super().__init__(message or f"interrupted by signal {signal_number}")
+        self.signal_number = signal_number
+
+    @property
+    def exit_code(self) -> int:
+        """The shell convention: 128 + the signal number (130 for SIGINT, 143 for SIGTERM)."""
+        return 128 + self.signal_number

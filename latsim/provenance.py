@@ -72,6 +72,20 @@ def code_version() -> str:
     return f"{latsim.__version__}+src.{source_digest()[:12]}"
 
 
+def files_digest(paths: list[Path]) -> str:
+    """SHA-256 over the names and bytes of *paths*, in the order given.
+
+    :raises OSError: a file cannot be read.
+    """
+    hasher = hashlib.sha256()
+    for path in paths:
+        hasher.update(path.name.encode())
+        hasher.update(b"\0")
+        hasher.update(path.read_bytes())
+        hasher.update(b"\0")
+    return hasher.hexdigest()
+
+
 def differences(
     recorded: Mapping[str, Any], current: Mapping[str, Any], *, prefix: str = "", limit: int = 5
 ) -> list[str]:

@@ -47,6 +47,22 @@ def demos_key(scenario: Scenario) -> str:
     return short_key({"demos": demo_parameters(scenario), "code": code_version()})
 
 
+def dataset_provenance(scenario: Scenario) -> dict[str, Any]:
+    """What a demonstration dataset of *scenario* records about its origin.
+
+    ``demo_parameters_key`` (what ``latsim fit`` / ``latsim rollout`` compare),
+    ``demos_key`` (the sweep's cache key), ``code_version``, ``expected_episodes`` (the
+    scenario's demo count) and ``demo_parameters`` (to name the keys that differ).
+    """
+    return {
+        "demo_parameters_key": demo_parameters_key(scenario),
+        "demos_key": demos_key(scenario),
+        "code_version": code_version(),
+        "expected_episodes": scenario.experiment.demos,
+        "demo_parameters": demo_parameters(scenario),
+    }
+
+
 def policy_parameters(scenario: Scenario) -> dict[str, Any]:
     """The ``[policy]`` section as a plain mapping."""
     return to_mapping(scenario.policy)
