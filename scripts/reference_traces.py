@@ -1,0 +1,96 @@
+"""Save, or compare against, reference traces of the paper scenario (refactor guard).
+
+A refactor or speed-up must keep every trace bit-identical. This script records the
+scenario's demonstrations, fits the k-NN on them, runs BE / NAE / LAE / nae-paced rollouts
+with and without the camera, and either saves every trace under DIR or compares the new
+traces with the saved ones (``pandas.testing.assert_frame_equal(check_exact=True)`` on every
+stream; the Parquet metadata, which records code versions and hashes, is not compared).
+
+Run::
+
+    .venv/bin/python scripts/reference_traces.py save /tmp/ref       # before the change
+    .venv/bin/python scripts/reference_traces.py compare /tmp/ref    # after it
+
+``--scenario`` picks another scenario (default scenarios/paper.toml), ``--demos N`` records
+only the first N demonstrations (default: all of the scenario's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+import pandas as pd
+
+from latsim.fitting import fit_knn_policy
+from latsim.policy import KNNPolicy
+from latsim.sim.runs import record_demos, run_rollout
+from latsim.sim.scenario import load
+
+ROLLOUTS = [
+    (strategy, 300.0, camera)
+    for camera in (True, False)
+    for strategy in ("be", "nae", "lae", "nae-paced")
+] + [("lae", 100.0, True), ("lae", 500.0, True), ("be", 100.0, True), ("nae", 500.0, True)]
+
+
+def _traces(scenario_path: Path, demos: int | None, work: Path) -> dict[str, pd.DataFrame]:
+    scenario = load(scenario_path)
+    if demos is not None:
+        scenario = replace(scenario, experiment=replace(scenario.experiment, demos=demos))
+    dataset = work / "demos"
+    record_demos(scenario, dataset, source=str(scenario_path))
+    out: dict[str, pd.DataFrame] = {}
+    for path in sorted((dataset / "traces").glob("*.parquet")):
+        out[path.stem] = pd.read_parquet(path)
+        print(f"  {path.stem}: {len(out[path.stem])} rows", file=sys.stderr)
+    fit_knn_policy(dataset, work / "policy", k=scenario.policy.k)
+    policy = KNNPolicy.load(work / "policy")
+    for strategy, latency, camera in ROLLOUTS:
+        name = f"rollout-{strategy}-{latency:g}ms-{'camera' if camera else 'nocamera'}"
+        result = run_rollout(
+            scenario, strategy, 0, policy, latency_ms=latency, render_camera=camera
+        )
+        path = work / f"{name}.parquet"
+        result.write(path)
+        out[name] = pd.read_parquet(path)
+        print(f"  {name}: {result.outcome.reason}, {len(out[name])} rows", file=sys.stderr)
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("action", choices=("save", "compare"))
+    parser.add_argument("directory", type=Path)
+    parser.add_argument("--scenario", type=Path, default=Path("scenarios/paper.toml"))
+    parser.add_argument("--demos", type=int, default=None)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        traces = _traces(args.scenario, args.demos, Path(tmp))
+    if args.action == "save":
+        args.directory.mkdir(parents=True, exist_ok=True)
+        for name, frame in traces.items():
+            frame.to_parquet(args.directory / f"{name}.parquet")
+        print(f"saved {len(traces)} traces to {args.directory}")
+        return 0
+    saved = {p.stem for p in args.directory.glob("*.parquet")}
+    failures = sorted(saved ^ set(traces))
+    for name in sorted(saved & set(traces)):
+        reference = pd.read_parquet(args.directory / f"{name}.parquet")
+        try:
+            pd.testing.assert_frame_equal(traces[name], reference, check_exact=True)
+        except AssertionError as exc:
+            failures.append(name)
+            print(f"DIFFERS {name}: {str(exc).splitlines()[0]}", file=sys.stderr)
+    if failures:
+        print(f"{len(failures)} of {len(saved)} traces differ or are missing: {failures}")
+        return 1
+    print(f"all {len(saved)} traces identical (assert_frame_equal, check_exact=True)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
