@@ -41,6 +41,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     fit.add_argument("-k", type=int, default=5, help="neighbours averaged (default 5)")
     fit.add_argument("--overwrite", action="store_true", help="replace an existing POLICY_DIR")
+    fit.add_argument(
+        "--allow-mismatch",
+        action="store_true",
+        help="fit even if the episodes do not match the dataset's recorded demo parameters "
+        "or episode count (prints a warning)",
+    )
     fit.set_defaults(handler=_fit)
 
     demos = commands.add_parser(
@@ -76,6 +82,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-camera",
         action="store_true",
         help="do not render frames (the image features are zero)",
+    )
+    rollout.add_argument(
+        "--allow-mismatch",
+        action="store_true",
+        help="run a policy fitted on demos of other demo parameters than SCENARIO's "
+        "(prints a warning)",
     )
     rollout.set_defaults(handler=_rollout)
 
@@ -173,9 +185,9 @@ def _demos(args: argparse.Namespace) -> int:
 def _rollout(args: argparse.Namespace) -> int:
     import time
 
-    from latsim.policy import KNNPolicy, Policy
+    from latsim.policy import POLICY_FILE, KNNPolicy, Policy
     from latsim.sim.path_policy import PathPolicy
-    from latsim.sim.runs import run_rollout
+    from latsim.sim.runs import check_policy_matches, run_rollout
     from latsim.sim.scenario import load
 
     scenario = load(args.scenario)
@@ -183,7 +195,15 @@ def _rollout(args: argparse.Namespace) -> int:
     if args.policy == "path":
         policy = PathPolicy.insertion(scenario.task, 0.02, start=tuple(scenario.setup.start_tcp_m))
     else:
-        policy = KNNPolicy.load(args.policy)
+        knn = KNNPolicy.load(args.policy)
+        for warning in check_policy_matches(
+            scenario,
+            knn.metadata,
+            Path(args.policy) / POLICY_FILE,
+            allow_mismatch=args.allow_mismatch,
+        ):
+            print(f"latsim: warning: {warning}", file=sys.stderr)
+        policy = knn
     print(
         f"latsim rollout: {args.strategy} at "
         f"{args.latency_ms if args.latency_ms is not None else scenario.inference.latency_ms}"
@@ -218,7 +238,15 @@ def _fit(args: argparse.Namespace) -> int:
     from latsim.fitting import fit_knn_policy
 
     print(f"latsim fit: processing demos in {args.demos_dir} ...", file=sys.stderr)
-    summary = fit_knn_policy(args.demos_dir, args.out, k=args.k, overwrite=args.overwrite)
+    summary = fit_knn_policy(
+        args.demos_dir,
+        args.out,
+        k=args.k,
+        overwrite=args.overwrite,
+        allow_mismatch=args.allow_mismatch,
+    )
+    for warning in summary.warnings:
+        print(f"latsim: warning: {warning}", file=sys.stderr)
     print(
         f"fitted k-NN (k={summary.k}) on {summary.episodes} episodes of {summary.dataset!r}: "
         f"{summary.samples} samples ({summary.grid_rows - summary.samples} idle rows removed), "

@@ -4,6 +4,8 @@
   recording with capture and receive times.
 - :func:`create_dataset`, :func:`write_episode`, :class:`EpisodeWriter`,
   :func:`read_episode`, :func:`list_episodes`, :class:`DatasetInfo`: the on-disk format.
+- :func:`check_dataset` -> :class:`DatasetCheck`: do the episodes on disk match the
+  provenance the dataset records (same demo parameters, expected count)?
 - :func:`process_dataset` -> :class:`ProcessedDemos`: 10 Hz synchronisation, idle removal
   and ``Tp``-step relative actions for training.
 """
@@ -32,6 +34,7 @@ from latsim.data.demos import (
 from latsim.data.episode import Episode
 from latsim.data.episode_io import EpisodeWriter, read_dataset, read_episode, write_episode
 from latsim.data.idle import IdleThresholds, idle_rows
+from latsim.data.integrity import DEMO_NAME_FORMAT, DatasetCheck, check_dataset
 from latsim.data.streams import (
     POSE7_COLUMNS,
     POSE9_COLUMNS,
@@ -44,12 +47,14 @@ from latsim.data.streams import (
 
 __all__ = [
     "ACTION_HORIZON",
+    "DEMO_NAME_FORMAT",
     "FORMAT_VERSION",
     "PAPER_SOURCES",
     "PAPER_STREAMS",
     "POSE7_COLUMNS",
     "POSE9_COLUMNS",
     "WRENCH_COLUMNS",
+    "DatasetCheck",
     "DatasetInfo",
     "DemoProcessing",
     "Episode",
@@ -59,6 +64,7 @@ __all__ = [
     "ProcessedDemos",
     "StreamSpec",
     "VectorStream",
+    "check_dataset",
     "concatenate_demos",
     "create_dataset",
     "decode_frame",

@@ -12,6 +12,14 @@ The directory listing is the truth about which episodes exist; the counts in
 ``dataset.json`` are a summary refreshed after every write (two processes writing at once
 may leave it one write behind; :func:`refresh_dataset_summary` recomputes it).
 
+A dataset recorded from a scenario holds its provenance in ``dataset.json["extra"]``
+(see :func:`latsim.sim.keys.dataset_provenance`): the ``demo_parameters_key`` of the
+parameters its demos were recorded with, the demos' ``expected_episodes``, the scenario's
+``demo_parameters`` and the ``code_version``. Each episode records the ``demo_parameters_key``
+and ``code_version`` of what produced it. :func:`create_dataset` refuses to reopen a
+dataset for demos of other parameters, and :func:`latsim.data.integrity.check_dataset`
+tells whether the episodes on disk are the ones the dataset says it holds.
+
 The format is deliberately close to LeRobot's per-episode layout (v2.1: one Parquet table
 per episode, JSON metadata) so that an exporter only has to resample onto the fps grid and
 rename columns; unlike LeRobot we keep every raw stream at its own rate with both
@@ -37,6 +45,7 @@ from latsim.data.streams import (
     check_stream_name,
 )
 from latsim.errors import ConfigError, DataError
+from latsim.provenance import KEY_LENGTH, differences
 
 FORMAT_NAME = "latsim-episodes"
 """Value of ``dataset.json["format"]``."""
@@ -45,6 +54,16 @@ FORMAT_VERSION = 1
 DATASET_FILE = "dataset.json"
 EPISODES_DIR = "episodes"
 EPISODE_FILE = "episode.json"
+PARAMETERS_KEY = "demo_parameters_key"
+"""Key, in ``dataset.json`` and ``episode.json`` extras, of the demo parameters' SHA-256."""
+PARAMETERS = "demo_parameters"
+"""Key, in ``dataset.json``'s extra, of the demo parameters themselves (to name differences)."""
+EXPECTED_EPISODES = "expected_episodes"
+"""Key, in ``dataset.json``'s extra, of the number of episodes the dataset should hold."""
+CODE_VERSION = "code_version"
+"""Key, in ``dataset.json`` and ``episode.json`` extras, of the code version that wrote it."""
+LEGACY_SCENARIO_KEY = "scenario_sha256"
+"""Scenario digest that latsim recorded before provenance keys (it marks simulated data)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -137,6 +156,21 @@ class DatasetInfo:
             f"{[s.name for s in self.streams]}"
         )
 
+    @property
+    def parameters_key(self) -> str | None:
+        """The recorded ``demo_parameters_key``, if any (datasets not made from a scenario,
+        and those written before provenance keys, have none)."""
+        key = self.extra.get(PARAMETERS_KEY)
+        return key if isinstance(key, str) else None
+
+    @property
+    def expected_episodes(self) -> int | None:
+        """How many episodes the dataset should hold, if it records that."""
+        count = self.extra.get(EXPECTED_EPISODES)
+        if isinstance(count, bool) or not isinstance(count, int):
+            return None
+        return count
+
     def to_json(self) -> dict[str, Any]:
         """The content of ``dataset.json``."""
         return {
@@ -164,8 +198,14 @@ def create_dataset(
 ) -> DatasetInfo:
     """Create an empty dataset directory with its ``dataset.json``.
 
-    :param exist_ok: accept an existing dataset if it records the same streams.
-    :raises DataError: the dataset exists (and not *exist_ok*, or with other streams).
+    :param extra: further metadata; a ``demo_parameters_key`` in it (with ``demo_parameters``
+        beside it) says which demo parameters the dataset is for.
+    :param exist_ok: accept an existing dataset if it records the same streams and, when
+        *extra* has a ``demo_parameters_key``, the same one. The existing ``dataset.json`` is
+        kept as it is.
+    :raises DataError: the dataset exists (and not *exist_ok*, or with other streams, or for
+        other demo parameters: the message names the file, both keys and the parameters that
+        differ).
     """
     path = Path(dataset_dir)
     specs = tuple(streams)
@@ -182,6 +222,7 @@ def create_dataset(
                 f"{[s.to_json() for s in existing.streams]}, "
                 f"expected {[s.to_json() for s in specs]}"
             )
+        check_same_parameters(existing, extra or {})
         return existing
     path.mkdir(parents=True, exist_ok=True)
     (path / EPISODES_DIR).mkdir(exist_ok=True)
@@ -195,6 +236,41 @@ def create_dataset(
     )
     write_json_atomic(path / DATASET_FILE, info.to_json())
     return info
+
+
+def check_same_parameters(existing: DatasetInfo, extra: Mapping[str, Any]) -> None:
+    """Refuse to add demos whose ``extra`` names other demo parameters than *existing*'s.
+
+    Nothing is checked when *extra* records no ``demo_parameters_key``.
+
+    :raises DataError: naming the ``dataset.json``, both keys (16-digit prefixes) and the
+        parameters that differ; an existing dataset that records no key (written before
+        provenance keys) is refused too.
+    """
+    new_key = extra.get(PARAMETERS_KEY)
+    if not isinstance(new_key, str):
+        return
+    file = existing.path / DATASET_FILE
+    old_key = existing.parameters_key
+    advice = "record them into a new dataset directory (another --out)"
+    if old_key is None:
+        raise DataError(
+            f"{file}: dataset {existing.name!r} records no {PARAMETERS_KEY} (it was written "
+            f"before latsim recorded provenance, or not from a scenario), so demos with "
+            f"{PARAMETERS_KEY} {new_key[:KEY_LENGTH]} cannot be added to it safely; {advice}"
+        )
+    if old_key == new_key:
+        return
+    old_params, new_params = existing.extra.get(PARAMETERS), extra.get(PARAMETERS)
+    if isinstance(old_params, Mapping) and isinstance(new_params, Mapping):
+        changed = "; ".join(differences(old_params, new_params, limit=8)) or "no parameter differs"
+    else:
+        changed = f"the dataset records no {PARAMETERS} to compare"
+    raise DataError(
+        f"{file}: dataset {existing.name!r} holds demos with {PARAMETERS_KEY} "
+        f"{old_key[:KEY_LENGTH]}, these demos have {new_key[:KEY_LENGTH]} ({changed}); "
+        f"demos of different parameters are never mixed; {advice}"
+    )
 
 
 def read_json_object(file: Path) -> dict[str, Any]:

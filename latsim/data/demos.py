@@ -18,7 +18,7 @@ The result maps one-to-one onto a LeRobot-style table (one row per 10 Hz step wi
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -247,15 +247,20 @@ def concatenate_demos(parts: list[ProcessedDemos]) -> ProcessedDemos:
 
 
 def process_dataset(
-    dataset_dir: Path | str, config: DemoProcessing = DemoProcessing()
+    dataset_dir: Path | str,
+    config: DemoProcessing = DemoProcessing(),
+    *,
+    episodes: Sequence[Path] | None = None,
 ) -> ProcessedDemos:
     """Process every complete episode of a dataset, in name order.
 
+    :param episodes: process these episode directories instead (in the order given), e.g.
+        the ones :func:`latsim.data.integrity.check_dataset` checked.
     :raises DataError: the dataset holds no (successful, if asked) episode, or one is
         malformed (the message names its file).
     """
     parts: list[ProcessedDemos] = []
-    for path in list_episodes(dataset_dir):
+    for path in list_episodes(dataset_dir) if episodes is None else episodes:
         episode = read_episode(path)
         if config.successful_only and episode.success is False:
             continue

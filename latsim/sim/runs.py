@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,10 +18,19 @@ import pandas as pd
 
 from latsim import __version__
 from latsim.chunk import FloatArray
-from latsim.data import POSE7_COLUMNS, WRENCH_COLUMNS, Episode, FrameStream, VectorStream
+from latsim.data import (
+    DEMO_NAME_FORMAT,
+    POSE7_COLUMNS,
+    WRENCH_COLUMNS,
+    Episode,
+    FrameStream,
+    VectorStream,
+)
+from latsim.errors import DataError
 from latsim.execution import ExecutorBase, Workspace, make_executor
 from latsim.geometry import project_pose9
 from latsim.policy import Policy
+from latsim.provenance import KEY_LENGTH, code_version, differences
 from latsim.sensing import grid_times
 from latsim.sim.cell import (
     TOOL_QUATERNION,
@@ -32,6 +41,7 @@ from latsim.sim.cell import (
     record_command,
     spawn_generators,
 )
+from latsim.sim.keys import dataset_provenance, demo_parameters, demo_parameters_key
 from latsim.sim.operator import OperatorView, SimulatedOperator
 from latsim.sim.scenario import Scenario
 from latsim.sim.trace import write_trace
@@ -189,7 +199,18 @@ def record_demo(scenario: Scenario, index: int) -> DemoResult:
     wrench_t, wrench = cell.compensated_wrench_table()
     episode = _episode(cell, outcome, wrench_t, wrench)
     table = _finish_trace(cell, wrench_t, wrench)
-    run = RunResult(outcome, table, _metadata(cell, "demo", strategy="demo", demo_index=index))
+    run = RunResult(
+        outcome,
+        table,
+        _metadata(
+            cell,
+            "demo",
+            strategy="demo",
+            demo_index=index,
+            demo_parameters_key=episode.extra["demo_parameters_key"],
+            code_version=episode.extra["code_version"],
+        ),
+    )
     return DemoResult(episode, run)
 
 
@@ -226,13 +247,15 @@ def _episode(cell: Cell, outcome: RunOutcome, wrench_t: FloatArray, wrench: Floa
             "completion_s": outcome.completion_s,
             "scenario": cell.scenario.name,
             "scenario_sha256": cell.scenario.digest(),
+            "demo_parameters_key": demo_parameters_key(cell.scenario),
+            "code_version": code_version(),
         },
     )
 
 
 def demo_name(index: int) -> str:
     """Directory name of demonstration *index* in a dataset."""
-    return f"demo_{index:06d}"
+    return DEMO_NAME_FORMAT.format(index=index)
 
 
 def record_demos(
@@ -245,9 +268,12 @@ def record_demos(
     """Record the scenario's demonstrations into the dataset *out* (created if missing).
 
     Demos already on disk are kept (a rerun resumes); each new one is written atomically as
-    an episode, with its full trace beside it in ``traces/``.
+    an episode, with its full trace beside it in ``traces/``. The dataset records the
+    scenario's provenance (:func:`~latsim.sim.keys.dataset_provenance`).
 
     :param progress: called after each demo with (index, total, result or None if skipped).
+    :raises DataError: *out* is a dataset of demos with other parameters (or of an older
+        latsim); the message names both keys and the parameters that differ.
     """
     from latsim.data import create_dataset, list_episodes, write_episode
 
@@ -256,7 +282,7 @@ def record_demos(
         directory,
         f"{scenario.name}-demos",
         source_scenario=source,
-        extra={"scenario_sha256": scenario.digest()},
+        extra={"scenario_sha256": scenario.digest(), **dataset_provenance(scenario)},
         exist_ok=True,
     )
     done = {p.name for p in list_episodes(directory)}
@@ -277,3 +303,66 @@ def record_demos(
         if progress is not None:
             progress(index, total, result)
     return paths
+
+
+def check_policy_matches(
+    scenario: Scenario,
+    metadata: Mapping[str, Any],
+    policy_file: str | os.PathLike[str],
+    *,
+    allow_mismatch: bool = False,
+) -> list[str]:
+    """Check that a fitted policy was fitted on demos of *scenario*'s demo parameters.
+
+    The policy's recorded ``demo_parameters_key`` must equal
+    :func:`~latsim.sim.keys.demo_parameters_key` of *scenario*; a policy that records none
+    (fitted by an older latsim, or on a dataset without provenance) does not match either.
+    A differing code version alone is only a warning: the demo parameters match, and old
+    policies stay usable across latsim releases.
+
+    :param metadata: the policy's metadata (``KNNPolicy.metadata``).
+    :param policy_file: the ``policy.json`` the metadata came from (named in messages).
+    :param allow_mismatch: return a mismatch as a warning instead of raising.
+    :returns: warning lines (empty when everything matches).
+    :raises DataError: the keys differ (or the policy records none) and not
+        *allow_mismatch*; one line naming *policy_file*, both keys, the scenario parameters
+        that differ and ``--allow-mismatch``.
+    """
+    warnings: list[str] = []
+    current = demo_parameters_key(scenario)
+    recorded = metadata.get("demo_parameters_key")
+    problem: str | None = None
+    if not isinstance(recorded, str):
+        problem = (
+            f"{policy_file}: the policy records no demo_parameters_key (fitted by an older "
+            f"latsim or on demos without provenance), so it cannot be matched to scenario "
+            f"{scenario.name!r} (demo_parameters_key {current[:KEY_LENGTH]})"
+        )
+    elif recorded != current:
+        params = metadata.get("demo_parameters")
+        if isinstance(params, Mapping):
+            changed = "; ".join(differences(params, demo_parameters(scenario), limit=8))
+        else:
+            changed = "the policy records no demo_parameters to compare"
+        problem = (
+            f"{policy_file}: the policy was fitted on demos with demo_parameters_key "
+            f"{recorded[:KEY_LENGTH]}, scenario {scenario.name!r} has "
+            f"{current[:KEY_LENGTH]} ({changed})"
+        )
+    if problem is not None:
+        if not allow_mismatch:
+            raise DataError(f"{problem}; pass --allow-mismatch to run anyway")
+        warnings.append(f"{problem}; running anyway (--allow-mismatch)")
+    fitted_by = metadata.get("code_version")
+    if isinstance(fitted_by, str) and fitted_by != code_version():
+        warnings.append(
+            f"{policy_file}: the policy was fitted by latsim {fitted_by}, this is "
+            f"{code_version()}; its demo parameters match, so it is used"
+        )
+    problems = metadata.get("provenance_problems")
+    if isinstance(problems, list) and problems:
+        warnings.append(
+            f"{policy_file}: the policy was fitted with --allow-mismatch on a dataset that "
+            f"did not match its provenance: {'; '.join(str(p) for p in problems)}"
+        )
+    return warnings
