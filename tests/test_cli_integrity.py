@@ -182,7 +182,7 @@ def test_rollout_refuses_a_policy_that_records_no_demo_parameters_key(
     old = Path(shutil.copytree(fitted, tmp_path / "old-policy"))
     document = json.loads((old / POLICY_FILE).read_text())
     for key in ("demo_parameters_key", "demo_parameters", "code_version"):
-        del document["metadata"][key]
+        document["metadata"].pop(key, None)
     (old / POLICY_FILE).write_text(json.dumps(document))
     capsys.readouterr()
     code = main(

@@ -14,7 +14,9 @@ from hypothesis import strategies as st
 from latsim.data import list_episodes, read_episode
 from latsim.geometry import gravity_wrench_in_sensor
 from latsim.policy import KNNPolicy
+from latsim.provenance import code_version
 from latsim.sim.cell import Cell, ExecutorDevice
+from latsim.sim.keys import demo_parameters_key
 from latsim.sim.path_policy import PathPolicy
 from latsim.sim.runs import make_rollout_executor, record_demo, run_rollout
 from latsim.sim.scenario import Scenario
@@ -167,6 +169,8 @@ def test_demos_are_episodes_that_seat_the_stud(smoke: Scenario, smoke_demos: Pat
         episode = read_episode(path)
         assert episode.success is True
         assert 6.0 < episode.extra["completion_s"] - episode.extra["onset_s"] < 25.0
+        assert episode.extra["demo_parameters_key"] == demo_parameters_key(smoke)
+        assert episode.extra["code_version"] == code_version()
         frames = episode.frames["frames"]
         assert 0.5 < len(frames.t_capture) / (10 * episode.duration) < 1.5  # ~10 Hz of frames
     traces = sorted((smoke_demos / "traces").glob("*.parquet"))
