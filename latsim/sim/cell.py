@@ -536,7 +536,13 @@ class ExecutorDevice:
         if cell.outcome is not None:
             return
         self.executor.on_chunk(chunk, arrival)
-        self._maybe_infer(cell, arrival)
+        if delay > 0:
+            # Back to back: the next request goes out as this chunk arrives. A chunk that
+            # arrived at the instant it was requested (zero latency, or below the tolerance
+            # of one tick) is not re-requested at that instant: nothing in the cell has
+            # changed, so it would be the same inference again, without end. The next
+            # request then comes from the executor's driver at the next EGM cycle.
+            self._maybe_infer(cell, arrival)
 
 
 __all__ = [
