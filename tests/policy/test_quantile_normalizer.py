@@ -193,3 +193,32 @@ def test_from_dict_names_a_missing_key() -> None:
         QuantileNormalizer.from_dict(
             {"kind": "quantile", "lower": [0.0], "q_lower": 0.01, "q_upper": 0.99}, where="where"
         )
+
+
+levels = st.tuples(
+    st.floats(min_value=0.0, max_value=1.0), st.floats(min_value=0.0, max_value=1.0)
+).filter(lambda q: q[0] < q[1])
+
+
+@given(spread_data, levels)
+def test_fit_uses_the_quantile_levels_it_is_given_and_records_them(
+    data: np.ndarray, q: tuple[float, float]
+) -> None:
+    q_l, q_u = np.quantile(data, list(q), axis=0)
+    assume(bool(np.all(q_u - q_l > 1e-6 * np.maximum(1.0, np.abs(q_u)))))
+    normalizer = QuantileNormalizer.fit(data, *q)
+    np.testing.assert_array_equal(normalizer.lower, q_l)
+    np.testing.assert_array_equal(normalizer.upper, q_u)
+    record = normalizer.to_dict()
+    assert (record["q_lower"], record["q_upper"]) == q
+    assert record["lower"] == q_l.tolist()
+
+
+def test_hand_computed_non_default_levels() -> None:
+    # 0..100 at 10 % and 75 %: 10 and 75 (the paper's 1 %/99 % would give 1 and 99)
+    column = np.arange(101, dtype=np.float64)
+    normalizer = QuantileNormalizer.fit(column[:, np.newaxis], 0.1, 0.75)
+    assert (normalizer.lower.tolist(), normalizer.upper.tolist()) == ([10.0], [75.0])
+    chunks = np.stack([column, -column], axis=-1)[np.newaxis]  # (1, 101, 2)
+    pooled = QuantileNormalizer.fit(chunks, q_lower=0.0, q_upper=0.5)
+    assert (pooled.lower.tolist(), pooled.upper.tolist()) == ([0.0, -100.0], [50.0, -50.0])
