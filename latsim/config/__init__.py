@@ -4,7 +4,8 @@ Declare each section as a frozen dataclass whose fields use :func:`param` (a val
 unit, range, choices and source) or :func:`section` (a nested table); then
 :func:`load_scenario` reads a file (following ``extends``), :func:`to_mapping` and
 :func:`content_hash` serialise and fingerprint the result, and :func:`describe` renders
-the documentation table.
+the documentation table. A section's optional ``checks`` method returns the
+:data:`Problem` pairs of constraints between its keys.
 """
 
 from __future__ import annotations
@@ -17,11 +18,20 @@ from latsim.config.loader import (
     read_scenario,
     to_mapping,
 )
-from latsim.config.schema import FieldSchema, ParamSpec, describe, fields_of, param, section
+from latsim.config.schema import (
+    FieldSchema,
+    ParamSpec,
+    Problem,
+    describe,
+    fields_of,
+    param,
+    section,
+)
 
 __all__ = [
     "FieldSchema",
     "ParamSpec",
+    "Problem",
     "content_hash",
     "deep_merge",
     "describe",

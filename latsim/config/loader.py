@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from latsim.config.schema import (
+    CHECKS_METHOD,
     FieldSchema,
     ParamSpec,
     ValueType,
@@ -58,13 +59,24 @@ class _Context:
     origins: Mapping[KeyPath, str]
     default: str
 
-    def fail(self, path: KeyPath, key: str, problem: str) -> _Invalid:
-        source = self.default
+    def source(self, path: KeyPath) -> str:
+        """The file that set the key at *path*, or the nearest table above it."""
         for end in range(len(path), 0, -1):
             if path[:end] in self.origins:
-                source = self.origins[path[:end]]
-                break
+                return self.origins[path[:end]]
+        return self.default
+
+    def fail(self, path: KeyPath, key: str, problem: str) -> _Invalid:
+        source = self.source(path)
         return _Invalid([f"{source}: {key}: {problem}" if key else f"{source}: {problem}"])
+
+    def fail_keys(self, path: KeyPath, key: str, names: tuple[str, ...], problem: str) -> str:
+        """A problem of several keys; the file named is the one the user most likely edits:
+        the overrides, else the file loaded, else the one that set the first key."""
+        sources = [self.source((*path, *name.split("."))) for name in names]
+        preferred = [s for s in ("overrides", self.default) if s in sources]
+        shown = ", ".join(_join(key, name) for name in names)
+        return f"{(preferred or sources)[0]}: {shown}: {problem}"
 
 
 def _show(value: object) -> str:
@@ -221,9 +233,17 @@ def _table(data: object, cls: type[T], ctx: _Context, path: KeyPath, key: str) -
     if problems:
         raise _Invalid(problems)
     try:
-        return cls(**kwargs)
+        instance = cls(**kwargs)
     except (LatsimError, ValueError) as exc:  # cross-key checks in __post_init__
         raise ctx.fail(path, key, str(exc)) from None
+    checks = getattr(instance, CHECKS_METHOD, None)
+    if callable(checks):
+        for keys, problem in checks():
+            names = (keys,) if isinstance(keys, str) else tuple(keys)
+            problems.append(ctx.fail_keys(path, key, names, problem))
+    if problems:
+        raise _Invalid(problems)
+    return instance
 
 
 def _join(key: str, name: str) -> str:

@@ -13,6 +13,14 @@ Supported annotations: ``bool``, ``int``, ``float``, ``str``, ``Literal[...]``,
 and ``X | None`` (omitted in the file means ``None``), where ``X`` may itself be a dataclass
 (an array of tables). :func:`fields_of` turns a class into :class:`FieldSchema` rows that
 the loader and :func:`describe` share.
+
+Constraints between keys go in an optional ``checks`` method of the section (or of the
+top-level class) returning :data:`Problem` pairs; the loader calls it once the table's own
+keys are valid and reports each pair like any other problem, all of a file at once::
+
+    def checks(self) -> Iterator[Problem]:
+        if not self.seat_dwell_s < self.timeout_s:
+            yield ("seat_dwell_s", "timeout_s"), f"expected seat_dwell_s < timeout_s, got ..."
 """
 
 from __future__ import annotations
@@ -26,6 +34,15 @@ from typing import Any, Literal
 from latsim.errors import ConfigError
 
 METADATA_KEY = "latsim.config"
+CHECKS_METHOD = "checks"
+"""Name of a section's optional cross-key validation method (see the module docstring)."""
+
+Problem = tuple[str | tuple[str, ...], str]
+"""A cross-key problem: ``(keys, message)``. *keys*, relative to the table and possibly dotted
+(``"execution.n_exec"``), is the key at fault or a tuple of every key involved; the message
+reads ``<what is allowed>, got <what was found>``. With ``extends``, the file named is the
+one loaded if it set any of the keys (that is the file the user edits), else the file that
+set the first."""
 
 Kind = Literal["bool", "int", "float", "str", "choice", "array", "table"]
 

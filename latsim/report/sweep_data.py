@@ -11,7 +11,10 @@ Layout of a sweep directory DIR (written by :mod:`latsim.sweep`):
 
 from __future__ import annotations
 
+import csv
+import io
 import math
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,41 +46,190 @@ def _as_bool(value: Any, where: str) -> bool:
 
 
 def read_summary(path: str | Path) -> pd.DataFrame:
-    """Read and check ``summary.csv``: typed columns, ``kind`` demo or rollout.
+    """Read ``summary.csv`` and check it against its schema before anything uses it.
 
-    :returns: the table with ``kind``/``strategy`` as str, ``success`` as bool and the
-        latency and metric columns as float (NaN where empty).
-    :raises DataError: if the file is missing, a column is missing or a value is invalid.
+    The schema: a final newline (a file cut mid-row has none); the header is exactly
+    :data:`SUMMARY_COLUMNS`; every row has one field per column; ``kind`` is ``demo`` (with
+    strategy ``demo`` and no latency) or ``rollout`` (with a known strategy and a latency in
+    ms); ``seed`` is an integer >= 0; ``success`` true or false; every metric a finite number
+    >= 0, empty only for ``contact_force_rms_n`` (a run without contact); at least one demo
+    and one rollout; no run twice; and every (strategy, latency) group of rollouts has the
+    same seeds as every other (no group is short or missing).
+
+    :returns: the table with ``kind``/``strategy`` as str, ``seed`` as int64, ``success`` as
+        bool and the latency and metric columns as float64 (NaN where empty).
+    :raises DataError: naming the file, the line and column, and what was expected.
     """
     source = Path(path)
     if not source.is_file():
         raise DataError(f"{source}: expected the sweep's summary table, found no file")
-    table = pd.read_csv(source, dtype={"kind": str, "strategy": str})
-    missing = [c for c in SUMMARY_COLUMNS if c not in table.columns]
-    if missing:
-        raise DataError(f"{source}: missing columns {missing} (have {list(table.columns)})")
-    kinds = set(table["kind"].astype(str))
-    if not kinds <= {"demo", "rollout"}:
+    try:
+        text = source.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise DataError(f"{source}: cannot read the summary table: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
         raise DataError(
-            f"{source}: column 'kind' expected 'demo' or 'rollout', found {sorted(kinds)}"
+            f"{source}: expected a UTF-8 CSV table, byte {exc.start} is not UTF-8"
+        ) from None
+    header = ",".join(SUMMARY_COLUMNS)
+    if not text.strip():
+        raise DataError(
+            f"{source}: the file is empty; expected the header {header} and one row per run "
+            f"(rerun the sweep to rewrite it)"
         )
-    out = table.copy()
-    out["kind"] = out["kind"].astype(str)
-    out["strategy"] = out["strategy"].astype(str)
-    out["success"] = [
-        _as_bool(v, f"{source}: column 'success' row {i}") for i, v in enumerate(out["success"])
-    ]
-    for column in ("inference_latency_ms", *METRIC_COLUMNS):
+    if not text.endswith("\n"):
+        raise DataError(
+            f"{source}: line {text.count(chr(10)) + 1}: the file ends without a final newline, "
+            f"so it was cut off (truncated); rerun the sweep to rewrite it"
+        )
+    reader = csv.reader(io.StringIO(text, newline=""))
+    columns = next(reader)
+    if columns != list(SUMMARY_COLUMNS):
+        missing = [c for c in SUMMARY_COLUMNS if c not in columns]
+        extra = [c for c in columns if c not in SUMMARY_COLUMNS]
+        detail = "; ".join(
+            part
+            for part in (
+                f"missing {missing}" if missing else "",
+                f"unexpected {extra}" if extra else "",
+                "" if missing or extra else "wrong order",
+            )
+            if part
+        )
+        raise DataError(
+            f"{source}: line 1: expected the header {header}, got {','.join(columns)} ({detail})"
+        )
+    parsed = _SummaryRows(source)
+    for fields in reader:
+        parsed.add(reader.line_num, fields)
+    return parsed.frame()
+
+
+_NO_VALUE: Final[frozenset[str]] = frozenset({"contact_force_rms_n"})
+
+
+class _SummaryRows:
+    """The checked rows of one ``summary.csv``; the first problem found is raised."""
+
+    def __init__(self, source: Path) -> None:
+        from latsim.execution import STRATEGIES
+
+        self.source = source
+        self.strategies = sorted(STRATEGIES)
+        self.rows: list[dict[str, Any]] = []
+        self.lines: dict[tuple[str, str, float | None, int], int] = {}
+
+    def fail(self, line: int, column: str | None, problem: str) -> DataError:
+        where = f"line {line}" if column is None else f"line {line}, column {column!r}"
+        return DataError(f"{self.source}: {where}: {problem}")
+
+    def number(self, line: int, column: str, text: str, *, empty_ok: bool) -> float:
+        if text == "":
+            if empty_ok:
+                return math.nan
+            raise self.fail(line, column, "expected a number, got an empty field")
         try:
-            out[column] = pd.to_numeric(out[column], errors="raise").astype("float64")
-        except (ValueError, TypeError) as exc:
-            raise DataError(f"{source}: column {column!r} expected numbers ({exc})") from exc
-    rollouts = out[out["kind"] == "rollout"]
-    if rollouts["inference_latency_ms"].isna().any():
-        raise DataError(
-            f"{source}: every rollout row needs an inference_latency_ms, some are empty"
+            value = float(text)
+        except ValueError:
+            raise self.fail(line, column, f"expected a number, got {text!r}") from None
+        if not (math.isfinite(value) and value >= 0.0):
+            raise self.fail(line, column, f"expected a finite number >= 0, got {text!r}")
+        return value
+
+    def add(self, line: int, fields: list[str]) -> None:
+        if len(fields) != len(SUMMARY_COLUMNS):
+            got = "an empty line" if not fields else f"{len(fields)} fields"
+            raise self.fail(line, None, f"expected {len(SUMMARY_COLUMNS)} fields, got {got}")
+        cell = dict(zip(SUMMARY_COLUMNS, fields, strict=True))
+        kind, strategy = cell["kind"], cell["strategy"]
+        latency: float | None
+        if kind == "demo":
+            if strategy != "demo":
+                raise self.fail(line, "strategy", f"expected 'demo' for a demo, got {strategy!r}")
+            if cell["inference_latency_ms"] != "":
+                raise self.fail(
+                    line,
+                    "inference_latency_ms",
+                    f"expected an empty field for a demo, got {cell['inference_latency_ms']!r}",
+                )
+            latency = None
+        elif kind == "rollout":
+            if strategy not in self.strategies:
+                raise self.fail(
+                    line, "strategy", f"expected one of {self.strategies}, got {strategy!r}"
+                )
+            latency = self.number(
+                line, "inference_latency_ms", cell["inference_latency_ms"], empty_ok=False
+            )
+        else:
+            raise self.fail(line, "kind", f"expected 'demo' or 'rollout', got {kind!r}")
+        if not cell["seed"].isdigit():
+            raise self.fail(line, "seed", f"expected an integer >= 0, got {cell['seed']!r}")
+        seed = int(cell["seed"])
+        row: dict[str, Any] = {
+            "kind": kind,
+            "strategy": strategy,
+            "inference_latency_ms": math.nan if latency is None else latency,
+            "seed": seed,
+            "success": _as_bool(cell["success"], f"{self.source}: line {line}, column 'success'"),
+        }
+        for column in METRIC_COLUMNS:
+            row[column] = self.number(line, column, cell[column], empty_ok=column in _NO_VALUE)
+        key = (kind, strategy, latency, seed)
+        if key in self.lines:
+            raise self.fail(line, None, f"the same run as line {self.lines[key]} ({_run(key)})")
+        self.lines[key] = line
+        self.rows.append(row)
+
+    def frame(self) -> pd.DataFrame:
+        kinds = {key[0] for key in self.lines}
+        for kind in ("demo", "rollout"):
+            if kind not in kinds:
+                raise DataError(
+                    f"{self.source}: expected {kind} rows, found none (a sweep writes the "
+                    f"demos first, then every rollout); rerun the sweep to rewrite it"
+                )
+        groups: dict[tuple[str, float], set[int]] = {}
+        for kind, strategy, latency, seed in self.lines:
+            if kind == "rollout" and latency is not None:
+                groups.setdefault((strategy, latency), set()).add(seed)
+        strategies = sorted({strategy for strategy, _ in groups})
+        latencies = sorted({latency for _, latency in groups})
+        cells = [(s, v, frozenset(groups.get((s, v), ()))) for s in strategies for v in latencies]
+        # the seed set most groups share is the expected one; ties go to the larger set
+        counts = Counter(seeds for _, _, seeds in cells)
+        expected = max(counts, key=lambda seeds: (counts[seeds], len(seeds)))
+        for strategy, latency, have in cells:
+            if have != expected:
+                detail = ", ".join(
+                    f"{label} {_seeds(part)}"
+                    for label, part in (("missing", expected - have), ("extra", have - expected))
+                    if part
+                )
+                raise DataError(
+                    f"{self.source}: rollouts of {strategy!r} at {latency:g} ms: expected seeds "
+                    f"{_seeds(expected)} like the other groups, got {_seeds(have) or 'none'} "
+                    f"({detail}); the file is incomplete or mixed, rerun the sweep"
+                )
+        table = pd.DataFrame(self.rows, columns=list(SUMMARY_COLUMNS))
+        return table.astype(
+            {"seed": "int64", "success": "bool"}
+            | dict.fromkeys(("inference_latency_ms", *METRIC_COLUMNS), "float64")
         )
-    return out
+
+
+def _run(key: tuple[str, str, float | None, int]) -> str:
+    kind, strategy, latency, seed = key
+    if latency is None:
+        return f"{kind} seed {seed}"
+    return f"{kind} {strategy} at {latency:g} ms, seed {seed}"
+
+
+def _seeds(seeds: frozenset[int]) -> str:
+    ordered = sorted(seeds)
+    if len(ordered) > 2 and ordered == list(range(ordered[0], ordered[-1] + 1)):
+        return f"{ordered[0]}-{ordered[-1]}"
+    return ", ".join(map(str, ordered))
 
 
 def rollout_latencies(summary: pd.DataFrame) -> tuple[float, ...]:

@@ -9,11 +9,13 @@ allowed); omitted keys take the defaults documented here.
 from __future__ import annotations
 
 import os
+import re
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Literal
+from typing import Final, Literal
 
-from latsim.config import content_hash, load_scenario, param, section
+from latsim.config import Problem, content_hash, load_scenario, param, section
 from latsim.errors import ConfigError
 from latsim.sim.camera import CameraParams
 from latsim.sim.contact import ContactParams, TaskGeometry
@@ -30,6 +32,12 @@ from latsim.sim.latency import (
 from latsim.sim.operator import OperatorParams
 
 LatencyKind = Literal["fixed", "normal", "lognormal", "empirical"]
+
+MAX_LATENCY_MS: Final[float] = 10_000.0
+"""Largest inference latency (and spread, spike, sample) any scenario key or flag accepts."""
+NAME_PATTERN: Final[re.Pattern[str]] = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]*")
+"""A scenario name is a file-name slug: it names a directory under ``reports/``."""
+NAME_RULE: Final[str] = "letters, digits, '-', '_' and '.', not starting with '.'"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -73,6 +81,15 @@ class SetupParams:
         40.0, unit="s", exclusive_minimum=0.0, doc="a run not seated by then is a failure"
     )
 
+    def checks(self) -> Iterator[Problem]:
+        """A run must be able to count as seated before it times out."""
+        if not self.seat_dwell_s < self.timeout_s:
+            yield (
+                ("seat_dwell_s", "timeout_s"),
+                f"expected seat_dwell_s < timeout_s, got {self.seat_dwell_s:g} s and "
+                f"{self.timeout_s:g} s",
+            )
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class InferenceParams:
@@ -83,19 +100,34 @@ class InferenceParams:
         300.0,
         unit="ms",
         minimum=0.0,
-        maximum=10_000.0,
+        maximum=MAX_LATENCY_MS,
         doc="fixed value, normal mean, lognormal median",
     )
-    std_ms: float = param(0.0, unit="ms", minimum=0.0, doc="normal: standard deviation")
+    std_ms: float = param(
+        0.0, unit="ms", minimum=0.0, maximum=MAX_LATENCY_MS, doc="normal: standard deviation"
+    )
     sigma: float = param(0.0, minimum=0.0, maximum=3.0, doc="lognormal: sigma of log latency")
-    samples_ms: tuple[float, ...] = param((), unit="ms", doc="empirical: measured latencies")
+    samples_ms: tuple[float, ...] = param(
+        (), unit="ms", minimum=0.0, maximum=MAX_LATENCY_MS, doc="empirical: measured latencies"
+    )
     spike_probability: float = param(
         0.0, minimum=0.0, maximum=1.0, doc="chance per inference of an extra spike"
     )
-    spike_ms: float = param(0.0, unit="ms", minimum=0.0, doc="extra latency of a spike")
+    spike_ms: float = param(
+        0.0, unit="ms", minimum=0.0, maximum=MAX_LATENCY_MS, doc="extra latency of a spike"
+    )
     add_compute_time: bool = param(
         False, doc="add the policy's measured compute time (breaks bit-identical traces)"
     )
+
+    def checks(self) -> Iterator[Problem]:
+        """An empirical distribution needs its samples (found at load, not after the demos)."""
+        if self.kind == "empirical" and not self.samples_ms:
+            yield (
+                ("kind", "samples_ms"),
+                "expected a non-empty samples_ms (measured latencies in ms) for kind "
+                "'empirical', got samples_ms = []",
+            )
 
     def model(self) -> LatencyModel:
         """The latency model these parameters describe (seconds)."""
@@ -131,6 +163,23 @@ class ExecutionParams:
     workspace_lower_m: tuple[float, float, float] = param((-0.40, -0.20, -0.03), unit="m")
     workspace_upper_m: tuple[float, float, float] = param((0.20, 0.20, 0.50), unit="m")
 
+    def checks(self) -> Iterator[Problem]:
+        """The workspace box must have a positive extent on every axis."""
+        reversed_axes = [
+            axis
+            for axis, lower, upper in zip(
+                "xyz", self.workspace_lower_m, self.workspace_upper_m, strict=True
+            )
+            if not lower < upper
+        ]
+        if reversed_axes:
+            yield (
+                ("workspace_lower_m", "workspace_upper_m"),
+                f"expected lower < upper on every axis (x, y, z), got "
+                f"{list(self.workspace_lower_m)} and {list(self.workspace_upper_m)} "
+                f"(not on {', '.join(reversed_axes)})",
+            )
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class PolicyParams:
@@ -148,7 +197,9 @@ class ExperimentParams:
     demos: int = param(20, minimum=1, maximum=1000)
     demo_seed: int = param(1000, minimum=0, doc="demo i uses seed demo_seed + i")
     strategies: tuple[str, ...] = param(("be", "nae", "lae"))
-    latencies_ms: tuple[float, ...] = param((100.0, 300.0, 500.0), unit="ms")
+    latencies_ms: tuple[float, ...] = param(
+        (100.0, 300.0, 500.0), unit="ms", minimum=0.0, maximum=MAX_LATENCY_MS
+    )
     rollouts: int = param(20, minimum=1, maximum=10_000, doc="seeds 0..rollouts-1 per cell")
 
     def __post_init__(self) -> None:
@@ -185,6 +236,17 @@ class Scenario:
     execution: ExecutionParams = section(ExecutionParams)
     policy: PolicyParams = section(PolicyParams)
     experiment: ExperimentParams = section(ExperimentParams)
+
+    def checks(self) -> Iterator[Problem]:
+        """Constraints between sections, and a name that is safe as a directory name."""
+        if NAME_PATTERN.fullmatch(self.name) is None:
+            yield "name", f"expected {NAME_RULE}, got {self.name!r}"
+        if self.execution.n_exec > self.policy.horizon:
+            yield (
+                ("execution.n_exec", "policy.horizon"),
+                f"expected n_exec <= horizon (BE executes at most the actions of one chunk), "
+                f"got {self.execution.n_exec} and {self.policy.horizon}",
+            )
 
     def with_latency_ms(self, latency_ms: float) -> Scenario:
         """The same scenario at another inference latency (fixed value, mean or median)."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -13,6 +14,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from latsim.config import (
+    Problem,
     content_hash,
     deep_merge,
     describe,
@@ -680,3 +682,70 @@ def test_schema_mistakes_are_reported(schema: type, fragment: str) -> None:
     with pytest.raises(ConfigError, match=r"^schema ") as info:
         parse_mapping({}, schema)
     assert fragment in str(info.value)
+
+
+# --- cross-key checks ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Span:
+    start_s: float = param(0.0, unit="s")
+    stop_s: float = param(1.0, unit="s")
+    steps: int = param(1, minimum=1)
+
+    def checks(self) -> Iterator[Problem]:
+        if not self.start_s < self.stop_s:
+            yield ("start_s", "stop_s"), f"expected start < stop, got {self.start_s:g} s"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class WithSpan:
+    label: str = param("x")
+    span: Span = section(Span)
+    other: Latency = section(Latency)
+
+    def checks(self) -> Iterator[Problem]:
+        if self.span.steps > len(self.label):
+            yield "span.steps", f"must be <= the length of label, got {self.span.steps}"
+        if self.label == "bad":
+            yield "label", f"expected anything but 'bad', got {self.label!r}"
+
+
+def test_checks_hook_reports_file_and_dotted_key_in_the_loader_format(tmp_path: Path) -> None:
+    path = write(tmp_path, "s.toml", "[span]\nstart_s = 2.0\n")
+    message = load_error(path, WithSpan)
+    assert message == f"{path}: span.start_s, span.stop_s: expected start < stop, got 2 s"
+
+
+def test_checks_of_the_top_level_name_nested_keys_and_report_all_at_once(tmp_path: Path) -> None:
+    path = write(tmp_path, "s.toml", 'label = "bad"\n[span]\nsteps = 5\n')
+    assert load_error(path, WithSpan).splitlines() == [
+        "2 problems in the scenario:",
+        f"  {path}: span.steps: must be <= the length of label, got 5",
+        f"  {path}: label: expected anything but 'bad', got 'bad'",
+    ]
+
+
+def test_checks_problems_come_with_the_other_problems_of_the_file(tmp_path: Path) -> None:
+    text = "[span]\nstart_s = 3.0\n[other]\nmean_s = -1.0\n"
+    lines = load_error(write(tmp_path, "s.toml", text), WithSpan).splitlines()
+    assert lines[0] == "2 problems in the scenario:"
+    assert any("span.start_s, span.stop_s: expected start < stop" in line for line in lines)
+    assert any("other.mean_s: must be >= 0 s" in line for line in lines)
+
+
+def test_checks_name_the_extended_file_that_set_the_keys(tmp_path: Path) -> None:
+    base = write(tmp_path, "base.toml", "[span]\nstart_s = 5.0\n")
+    child = write(tmp_path, "child.toml", 'extends = "base.toml"\nlabel = "long label"\n')
+    assert load_error(child, WithSpan).startswith(f"{base}: span.start_s, span.stop_s: ")
+
+
+def test_checks_prefer_the_loaded_file_when_it_set_any_of_the_keys(tmp_path: Path) -> None:
+    write(tmp_path, "base.toml", "[span]\nstart_s = 0.5\n")
+    child = write(tmp_path, "child.toml", 'extends = "base.toml"\n[span]\nstop_s = 0.2\n')
+    assert load_error(child, WithSpan).startswith(f"{child}: span.start_s, span.stop_s: ")
+
+
+def test_valid_values_pass_the_checks(tmp_path: Path) -> None:
+    path = write(tmp_path, "s.toml", 'label = "abc"\n[span]\nstart_s = 0.5\nsteps = 3\n')
+    assert load_scenario(path, WithSpan).span == Span(start_s=0.5, steps=3)
