@@ -1,19 +1,73 @@
-"""The ``latsim`` command line."""
+"""The ``latsim`` command line.
+
+Every user error is one line on stderr (``latsim: error: ...`` naming the flag, key or file
+and what is allowed) and exit code 2; flags and output locations are checked before any
+simulation starts. Ctrl-C exits 130 and SIGTERM 143, each with one line saying what was
+kept.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import signal
 import sys
-from collections.abc import Sequence
+import tempfile
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
+from types import FrameType
+from typing import NoReturn
 
 from latsim import __version__
-from latsim.errors import LatsimError
+from latsim.errors import ConfigError, Interrupted, LatsimError
+
+
+class UsageError(Exception):
+    """A command line argparse rejects; the message is one line naming the flag."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (no usage block) for :func:`main`."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{self.prog}: error: {message} (see {self.prog} --help)")
+
+
+def _integer(minimum: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = minimum - 1
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}")
+        return value
+
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+def _latency_ms(text: str) -> float:
+    from latsim.sim.scenario import MAX_LATENCY_MS
+
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and 0.0 <= value <= MAX_LATENCY_MS):
+        raise argparse.ArgumentTypeError(
+            f"expected a number of ms >= 0 and <= {MAX_LATENCY_MS:g} "
+            f"(as inference.latency_ms), got {text!r}"
+        )
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="latsim",
         description=(
             "Latency-aware execution of visuomotor policies on industrial robot arms: "
@@ -39,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="POLICY_DIR",
         help="directory to write the policy to",
     )
-    fit.add_argument("-k", type=int, default=5, help="neighbours averaged (default 5)")
+    fit.add_argument("-k", type=_integer(1), default=5, help="neighbours averaged (default 5)")
     fit.add_argument("--overwrite", action="store_true", help="replace an existing POLICY_DIR")
     fit.set_defaults(handler=_fit)
 
@@ -62,9 +116,14 @@ def build_parser() -> argparse.ArgumentParser:
     rollout.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
     rollout.add_argument("--strategy", required=True, choices=sorted(STRATEGY_NAMES))
     rollout.add_argument(
-        "--latency-ms", type=float, default=None, help="inference latency (default: the scenario's)"
+        "--latency-ms",
+        type=_latency_ms,
+        default=None,
+        help="inference latency, 0 to 10000 ms (default: the scenario's)",
     )
-    rollout.add_argument("--seed", type=int, default=0, help="seed of the run (default 0)")
+    rollout.add_argument(
+        "--seed", type=_integer(0), default=0, help="seed of the run, >= 0 (default 0)"
+    )
     rollout.add_argument(
         "--policy",
         required=True,
@@ -94,7 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="sweep directory (default reports/<scenario name>)",
     )
-    sweep.add_argument("--jobs", type=int, default=None, help="worker processes (default: CPUs)")
+    sweep.add_argument(
+        "--jobs", type=_integer(1), default=None, help="worker processes, >= 1 (default: CPUs)"
+    )
     sweep.add_argument("--no-report", action="store_true", help="only write summary.csv")
     sweep.set_defaults(handler=_sweep)
 
@@ -108,6 +169,49 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def check_output_dir(path: Path, flag: str) -> None:
+    """Refuse, before any work, an output directory that cannot be made or written.
+
+    *path* may not exist yet; its nearest existing ancestor must be a directory in which a
+    file can really be created (a probe, since ``os.access`` says yes to root on a
+    read-only mount).
+
+    :raises ConfigError: naming *flag* and *path*.
+    """
+    if os.path.lexists(path) and not path.is_dir():
+        raise ConfigError(f"{flag} {path}: expected a directory, found a file")
+    _check_writable(path, flag, path)
+
+
+def check_output_file(path: Path, flag: str) -> None:
+    """Refuse, before any work, an output file that is a directory or cannot be written.
+
+    :raises ConfigError: naming *flag* and *path*.
+    """
+    if path.is_dir():
+        raise ConfigError(f"{flag} {path}: expected a file name, found a directory")
+    _check_writable(path.parent, flag, path)
+
+
+def _check_writable(directory: Path, flag: str, shown: Path) -> None:
+    existing = directory
+    while not os.path.lexists(existing) and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ConfigError(
+            f"{flag} {shown}: expected a location below a directory, but {existing} is a file"
+        )
+    try:
+        handle, probe = tempfile.mkstemp(prefix=".tmp-probe-", dir=existing)
+        os.close(handle)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ConfigError(
+            f"{flag} {shown}: expected a writable location, cannot create files in "
+            f"{existing}: {exc.strerror}"
+        ) from None
+
+
 def _sweep(args: argparse.Namespace) -> int:
     import time
 
@@ -115,6 +219,7 @@ def _sweep(args: argparse.Namespace) -> int:
     from latsim.sweep import print_progress, run_sweep
 
     out = args.out if args.out is not None else Path("reports") / load(args.scenario).name
+    check_output_dir(out, "--out" if args.out is not None else "the default --out")
     started = time.perf_counter()
     summary = run_sweep(args.scenario, out, jobs=args.jobs, progress=print_progress())
     rollouts = summary[summary["kind"] == "rollout"]
@@ -131,6 +236,9 @@ def _sweep(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from latsim.report import build_report
 
+    if not args.sweep_dir.is_dir():
+        raise ConfigError(f"DIR {args.sweep_dir}: expected a sweep directory, found none")
+    check_output_dir(args.sweep_dir, "DIR")
     files = build_report(args.sweep_dir)
     print(f"report written: {', '.join(str(p) for p in files.paths())}")
     return 0
@@ -146,6 +254,7 @@ def _demos(args: argparse.Namespace) -> int:
     from latsim.sim.scenario import load
 
     scenario = load(args.scenario)
+    check_output_dir(args.out, "--out")
     started = time.perf_counter()
 
     def progress(index: int, total: int, result: DemoResult | None) -> None:
@@ -179,6 +288,7 @@ def _rollout(args: argparse.Namespace) -> int:
     from latsim.sim.scenario import load
 
     scenario = load(args.scenario)
+    check_output_file(args.out, "--out")
     policy: Policy
     if args.policy == "path":
         policy = PathPolicy.insertion(scenario.task, 0.02, start=tuple(scenario.setup.start_tcp_m))
@@ -217,6 +327,11 @@ def _rollout(args: argparse.Namespace) -> int:
 def _fit(args: argparse.Namespace) -> int:
     from latsim.fitting import fit_knn_policy
 
+    if not args.demos_dir.is_dir():
+        raise ConfigError(f"DEMOS_DIR {args.demos_dir}: expected a dataset directory, found none")
+    if args.out.exists() and not args.overwrite:
+        raise ConfigError(f"--out {args.out}: already exists; pass --overwrite to replace it")
+    check_output_dir(args.out, "--out")
     print(f"latsim fit: processing demos in {args.demos_dir} ...", file=sys.stderr)
     summary = fit_knn_policy(args.demos_dir, args.out, k=args.k, overwrite=args.overwrite)
     print(
@@ -228,18 +343,83 @@ def _fit(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the console script; returns the process exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    handler = getattr(args, "handler", None)
-    if handler is None:
-        parser.print_help()
-        return 0
+def _kept(args: argparse.Namespace) -> str:
+    """What an interrupted command leaves behind, for the one line it prints."""
+    command = getattr(args, "command", None)
+    if command == "demos":
+        return f"the demos recorded so far are kept in {args.out}; rerun to resume"
+    if command == "rollout":
+        return f"the rollout did not finish, nothing was written to {args.out}"
+    if command == "fit":
+        return f"no policy was written to {args.out}"
+    if command == "sweep":
+        return "the finished runs are kept; rerun the same command to resume"
+    if command == "report":
+        return f"the report in {args.sweep_dir} may be incomplete; rerun latsim report"
+    return "nothing was done"
+
+
+@contextmanager
+def _sigterm_raises(args: argparse.Namespace) -> Iterator[None]:
+    """While inside: SIGTERM raises :class:`Interrupted` (exit 143) instead of killing.
+
+    The previous handler is restored on exit, so a command may install its own inside
+    (e.g. the sweep pool) and restore this one.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        raise Interrupted(signum, f"interrupted by SIGTERM; {_kept(args)}")
+
+    previous = signal.signal(signal.SIGTERM, handler)
     try:
-        code: int = handler(args)
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _os_error_text(exc: OSError) -> str:
+    if exc.filename is None:
+        return str(exc)
+    where = str(exc.filename)
+    if exc.filename2 is not None:
+        where += f" -> {exc.filename2}"
+    return f"{where}: {exc.strerror or exc}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script; returns the process exit code.
+
+    Exit codes: 0 success, 2 a user error (one line on stderr), 130 Ctrl-C, 143 SIGTERM.
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except UsageError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    handler: Callable[[argparse.Namespace], int] | None = getattr(args, "handler", None)
+    if handler is None:
+        commands = "fit, demos, rollout, sweep, report"
+        print(parser.format_usage().rstrip(), file=sys.stderr)
+        print(f"latsim: error: expected a COMMAND, one of {commands}", file=sys.stderr)
+        return 2
+    try:
+        with _sigterm_raises(args):
+            code: int = handler(args)
+    except KeyboardInterrupt:
+        print(f"latsim: interrupted; {_kept(args)}", file=sys.stderr)
+        return 130
+    except Interrupted as exc:
+        print(f"latsim: {exc}", file=sys.stderr)
+        return exc.exit_code
     except LatsimError as exc:
         print(f"latsim: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"latsim: error: {_os_error_text(exc)}", file=sys.stderr)
         return 2
     return code
 

@@ -16,9 +16,14 @@ def test_version_flag_prints_the_package_version(capsys: pytest.CaptureFixture[s
     assert capsys.readouterr().out.strip() == f"latsim {__version__}"
 
 
-def test_no_command_prints_help(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main([]) == 0
-    assert "usage: latsim" in capsys.readouterr().out
+def test_no_command_prints_usage_to_stderr_and_exits_2(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert main([]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.startswith("usage: latsim")
+    assert "expected a COMMAND, one of fit, demos, rollout, sweep, report" in captured.err
 
 
 def test_console_script_module_runs() -> None:
