@@ -7,22 +7,38 @@ Layout of a sweep directory ``DIR``::
     DIR/runs/<run id>.parquet             the trace of every demo and rollout
     DIR/runs/<run id>.json                its metrics row, written after the trace
     DIR/summary.csv                       one row per demo and per rollout
+    DIR/summary.json                      what produced summary.csv (below)
 
-Every file is written atomically and a run counts as done only when its ``.json`` exists,
-so a killed sweep reruns only what it had not finished and ends with the same summary as
-an uninterrupted one. The cache keys are content hashes of the parameters that shape the
-demonstrations and the policy, so editing only the rollout grid reuses them.
+Every file is written atomically. A run counts as done only when its trace and its metrics
+row are both present, valid and record the *run key* expected now
+(:mod:`latsim.sweep.results`): a content hash of the scenario parameters that shape the
+run, the run's strategy, latency and seed (or demo index), the fitted policy's content
+hash and the code version (:mod:`latsim.sim.keys`). A run whose files are missing or
+invalid is rerun, naming the file and why; one whose key differs (the scenario, the
+policy or the code changed since) is *stale* and rerun, and the sweep says how many. So
+a killed sweep reruns only what it had not finished and ends with the same summary as an
+uninterrupted one, and an edited scenario never reuses results it did not produce.
+
+The cache keys are content hashes of the parameters that shape the demonstrations and the
+policy (and the code version), so editing only the rollout grid reuses them, and editing
+e.g. ``[controller]`` records the demos afresh into a new cache directory.
+
+``summary.json`` records what produced ``summary.csv``: ``scenario_sha256``
+(:meth:`Scenario.digest`), ``scenario`` (name), ``code_version``, ``demos_key``,
+``policy_key``, ``policy_sha256``, ``run_count``, ``run_keys`` (run id -> run key, in
+summary order) and ``summary_sha256`` (SHA-256 of summary.csv's bytes). It is written
+after summary.csv; both are rewritten by every finished sweep.
 """
 
 from __future__ import annotations
 
-import json
+import hashlib
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -32,15 +48,38 @@ from latsim.atomic import write_bytes_atomic, write_json_atomic
 from latsim.data import create_dataset, list_episodes, refresh_dataset_summary, write_episode
 from latsim.errors import ConfigError, DataError
 from latsim.fitting import fit_knn_policy
-from latsim.metrics import SUMMARY_COLUMNS, metrics_from_trace, metrics_row
+from latsim.metrics import METRIC_COLUMNS, SUMMARY_COLUMNS, metrics_from_trace, metrics_row
 from latsim.policy import KNNPolicy
+from latsim.provenance import code_version
+from latsim.sim.keys import dataset_provenance
 from latsim.sim.runs import demo_name, record_demo, run_rollout
 from latsim.sim.scenario import Scenario, load
-from latsim.sim.trace import read_trace
-from latsim.sweep.plan import RunSpec, demo_specs, demos_key, policy_key, rollout_specs
+from latsim.sim.trace import read_trace, write_trace
+from latsim.sweep.plan import (
+    RunSpec,
+    demo_specs,
+    demos_key,
+    duplicate_entries,
+    policy_key,
+    rollout_specs,
+)
+from latsim.sweep.results import (
+    RUN_KEY,
+    RunState,
+    encode_row,
+    finished_run,
+    policy_sha256,
+    run_provenance,
+)
 
 Progress = Callable[[int, int, RunSpec, dict[str, Any] | None], None]
 """Called after each run: (done so far, total, the run, its row or None if it was skipped)."""
+
+Notify = Callable[[str], None]
+"""Called with each message of a sweep (duplicate grid entries, stale or invalid runs)."""
+
+MAX_PROBLEM_LINES = 10
+"""Invalid runs named one per line; beyond that, one line says how many more."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,10 +98,31 @@ class SweepPaths:
     def summary(self) -> Path:
         return self.root / "summary.csv"
 
+    @property
+    def summary_provenance(self) -> Path:
+        """``summary.json``: what produced ``summary.csv``."""
+        return self.root / "summary.json"
+
     @classmethod
     def of(cls, root: Path, scenario: Scenario) -> SweepPaths:
         cache = root / "cache" / demos_key(scenario)
         return cls(root, cache / "demos", cache / f"policy-{policy_key(scenario)}")
+
+
+@dataclass(frozen=True, slots=True)
+class RunInputs:
+    """What the runs of one sweep phase share (sent to every worker).
+
+    The digests pin the scenario and the policy the sweep planned with: a worker that
+    loads different ones (the file was edited during the sweep) refuses to run.
+    """
+
+    scenario_path: str
+    scenario_sha256: str
+    runs_dir: str
+    demos_dir: str
+    policy_dir: str | None = None
+    policy_sha256: str | None = None
 
 
 # -- one run (runs in a worker process) -----------------------------------------------------
@@ -70,80 +130,137 @@ class SweepPaths:
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_state(scenario_path: str, policy_dir: str | None) -> tuple[Scenario, KNNPolicy | None]:
-    """Scenario and policy, loaded once per worker process."""
-    key = (scenario_path, policy_dir)
+def _worker_state(inputs: RunInputs) -> tuple[Scenario, KNNPolicy | None]:
+    """Scenario and policy, loaded once per worker process (and again when they change)."""
+    key = (inputs.scenario_path, inputs.scenario_sha256, inputs.policy_dir, inputs.policy_sha256)
     if _WORKER.get("key") != key:
-        _WORKER["key"] = key
-        _WORKER["scenario"] = load(scenario_path)
-        _WORKER["policy"] = None if policy_dir is None else KNNPolicy.load(policy_dir)
+        _WORKER.clear()
+        scenario = load(inputs.scenario_path)
+        if scenario.digest() != inputs.scenario_sha256:
+            raise ConfigError(
+                f"{inputs.scenario_path}: changed while the sweep ran (content hash "
+                f"{scenario.digest()[:16]}, planned {inputs.scenario_sha256[:16]}); "
+                "run the sweep again"
+            )
+        policy = None
+        if inputs.policy_dir is not None:
+            found = policy_sha256(inputs.policy_dir)
+            if found != inputs.policy_sha256:
+                raise DataError(
+                    f"{inputs.policy_dir}: changed while the sweep ran (content hash "
+                    f"{found[:16]}, planned {str(inputs.policy_sha256)[:16]}); "
+                    "run the sweep again"
+                )
+            policy = KNNPolicy.load(inputs.policy_dir)
+        _WORKER.update(key=key, scenario=scenario, policy=policy)
     return _WORKER["scenario"], _WORKER["policy"]
 
 
-def execute_run(
-    spec: RunSpec, scenario_path: str, runs_dir: str, policy_dir: str | None, demos_dir: str | None
-) -> dict[str, Any]:
-    """Run *spec*, write its trace then its metrics row (both atomically), return the row."""
-    scenario, policy = _worker_state(scenario_path, policy_dir)
-    runs = Path(runs_dir)
+def execute_run(spec: RunSpec, inputs: RunInputs) -> dict[str, Any]:
+    """Run *spec*, write its trace then its metrics row (both atomically), return the row.
+
+    Both record the run's provenance (:func:`latsim.sweep.results.run_provenance`).
+    """
+    scenario, policy = _worker_state(inputs)
+    runs = Path(inputs.runs_dir)
+    provenance = run_provenance(scenario, spec, inputs.policy_sha256)
     if spec.kind == "demo":
-        if spec.demo_index is None or demos_dir is None:
-            raise ConfigError(f"demo run {spec.run_id} needs its index and the demos directory")
+        if spec.demo_index is None:
+            raise ConfigError(f"demo run {spec.run_id} needs its index")
         demo = record_demo(scenario, spec.demo_index)
         result = demo.run
         name = demo_name(spec.demo_index)
-        if not (Path(demos_dir) / "episodes" / name).exists():
-            write_episode(demos_dir, demo.episode, name)
+        if not (Path(inputs.demos_dir) / "episodes" / name).exists():
+            write_episode(inputs.demos_dir, demo.episode, name)
     else:
         if policy is None:
             raise ConfigError("a rollout needs the fitted policy")
         assert spec.latency_ms is not None
         result = run_rollout(scenario, spec.strategy, spec.seed, policy, latency_ms=spec.latency_ms)
     trace_path = runs / f"{spec.run_id}.parquet"
-    result.write(trace_path)
+    write_trace(trace_path, result.table, {**result.metadata, "run_id": spec.run_id, **provenance})
+    # the metrics come from the trace as written, and are written only once it is in place
     row = metrics_row(metrics_from_trace(read_trace(trace_path)))
+    for name in METRIC_COLUMNS:
+        row[name] = float(row[name])
     row["run_id"] = spec.run_id
-    write_json_atomic(runs / f"{spec.run_id}.json", row)
+    row.update(provenance)
+    write_json_atomic(runs / f"{spec.run_id}.json", encode_row(row))
     return row
 
 
 # -- the sweep -----------------------------------------------------------------------------
 
 
-def _finished(runs: Path, spec: RunSpec) -> dict[str, Any] | None:
-    path = runs / f"{spec.run_id}.json"
-    if not path.exists():
-        return None
-    try:
-        row: dict[str, Any] = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise DataError(f"{path}: not valid JSON ({exc}); delete it to rerun that run") from exc
-    return row
+def _stderr(message: str) -> None:
+    print(f"latsim: {message}", file=sys.stderr)
+
+
+def _episode_exists(paths: SweepPaths, spec: RunSpec) -> bool:
+    assert spec.demo_index is not None
+    return (paths.demos / "episodes" / demo_name(spec.demo_index)).is_dir()
+
+
+def _partition(
+    specs: list[RunSpec],
+    paths: SweepPaths,
+    keys: Mapping[RunSpec, str],
+    notify: Notify,
+) -> tuple[dict[RunSpec, dict[str, Any]], list[RunSpec]]:
+    """The runs already done (with their rows) and those to run; says why runs are rerun."""
+    done: dict[RunSpec, dict[str, Any]] = {}
+    todo: list[RunSpec] = []
+    stale: list[RunState] = []
+    problems: list[str] = []
+    for spec in specs:
+        state = finished_run(paths.runs, spec, keys[spec])
+        if state.row is not None and spec.kind == "demo" and not _episode_exists(paths, spec):
+            state = RunState(problem=f"{paths.demos}: has no episode {spec.demo_index}")
+        if state.row is not None:
+            done[spec] = state.row
+            continue
+        todo.append(spec)
+        if state.stale:
+            stale.append(state)
+        elif state.problem is not None:
+            problems.append(f"{state.problem}; rerunning {spec.run_id}")
+    for line in problems[:MAX_PROBLEM_LINES]:
+        notify(line)
+    if len(problems) > MAX_PROBLEM_LINES:
+        notify(f"... and {len(problems) - MAX_PROBLEM_LINES} more invalid runs; rerunning them")
+    if stale:
+        kind = "demo" if specs[0].kind == "demo" else "rollout"
+        plural = "s" if len(stale) > 1 else ""
+        now = code_version()
+        recorded = {s.recorded_code_version or "an older latsim" for s in stale} - {now}
+        code = f"; recorded with code {', '.join(sorted(recorded))}, now {now}" if recorded else ""
+        notify(
+            f"{len(stale)} {kind} run{plural} stale (scenario, policy or code changed since "
+            f"{'they' if plural else 'it'} ran{code}), rerunning"
+        )
+    return done, todo
 
 
 def _execute_all(
     specs: list[RunSpec],
-    scenario_path: str,
+    inputs: RunInputs,
     paths: SweepPaths,
-    policy_dir: str | None,
+    keys: Mapping[RunSpec, str],
+    notify: Notify,
     jobs: int,
     progress: Progress | None,
     done_before: int,
     total: int,
 ) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
-    todo: list[RunSpec] = []
     count = done_before
-    for spec in specs:
-        row = _finished(paths.runs, spec)
-        if row is None:
-            todo.append(spec)
-            continue
+    done, todo = _partition(specs, paths, keys, notify)
+    for spec, row in done.items():
         rows.append(row)
         count += 1
         if progress is not None:
             progress(count, total, spec, None)
-    args = (scenario_path, str(paths.runs), policy_dir, str(paths.demos))
+    args = (inputs,)
     if jobs <= 1 or len(todo) <= 1:
         for spec in todo:
             row = execute_run(spec, *args)
@@ -168,24 +285,45 @@ def _execute_all(
     return rows
 
 
+def _check_keys(rows: list[dict[str, Any]], keys: Mapping[RunSpec, str], paths: SweepPaths) -> None:
+    """Every row records the run key the sweep planned with (else inputs changed mid-way)."""
+    expected = {spec.run_id: key for spec, key in keys.items()}
+    for row in rows:
+        if row.get(RUN_KEY) != expected.get(row["run_id"]):
+            raise DataError(
+                f"{paths.runs / row['run_id']}.json: computed from other inputs than planned "
+                "(the scenario, the policy or latsim's code changed during the sweep); "
+                "run the sweep again"
+            )
+
+
 def run_sweep(
     scenario_path: str | os.PathLike[str],
     out: str | os.PathLike[str],
     *,
     jobs: int | None = None,
     progress: Progress | None = None,
+    notify: Notify | None = None,
 ) -> pd.DataFrame:
     """Record the demos, fit the policy, run every rollout, write ``summary.csv``.
 
+    Runs already done with the expected run key are reused; stale or invalid ones are
+    rerun (see the module docstring).
+
     :param jobs: worker processes (default: the CPU count).
+    :param notify: called with each message (duplicate grid entries, runs rerun and why);
+        default: printed to stderr as ``latsim: <message>``.
     :returns: the summary table.
     """
+    say = notify if notify is not None else _stderr
     scenario_file = Path(scenario_path).resolve()
     scenario = load(scenario_file)
     root = Path(out)
     paths = SweepPaths.of(root, scenario)
     paths.runs.mkdir(parents=True, exist_ok=True)
     workers = jobs if jobs is not None else max(1, os.cpu_count() or 1)
+    for line in duplicate_entries(scenario):
+        say(f"{scenario_file}: {line}")
     demos, rollouts = demo_specs(scenario), rollout_specs(scenario)
     total = len(demos) + len(rollouts)
 
@@ -193,10 +331,13 @@ def run_sweep(
         paths.demos,
         f"{scenario.name}-demos",
         source_scenario=str(scenario_file),
-        extra={"demos_key": demos_key(scenario)},
+        extra=dataset_provenance(scenario),
         exist_ok=True,
     )
-    demo_rows = _execute_all(demos, str(scenario_file), paths, None, workers, progress, 0, total)
+    inputs = RunInputs(str(scenario_file), scenario.digest(), str(paths.runs), str(paths.demos))
+    demo_keys = {spec: run_provenance(scenario, spec, None)[RUN_KEY] for spec in demos}
+    demo_rows = _execute_all(demos, inputs, paths, demo_keys, say, workers, progress, 0, total)
+    _check_keys(demo_rows, demo_keys, paths)
     if len(list_episodes(paths.demos)) != len(demos):
         raise DataError(
             f"{paths.demos}: expected {len(demos)} demo episodes, found "
@@ -205,18 +346,33 @@ def run_sweep(
     refresh_dataset_summary(paths.demos)
     if not (paths.policy / "policy.json").exists():
         fit_knn_policy(paths.demos, paths.policy, k=scenario.policy.k)
+    policy_digest = policy_sha256(paths.policy)
+    inputs = replace(inputs, policy_dir=str(paths.policy), policy_sha256=policy_digest)
+    rollout_keys = {
+        spec: run_provenance(scenario, spec, policy_digest)[RUN_KEY] for spec in rollouts
+    }
     rollout_rows = _execute_all(
-        rollouts,
-        str(scenario_file),
-        paths,
-        str(paths.policy),
-        workers,
-        progress,
-        len(demos),
-        total,
+        rollouts, inputs, paths, rollout_keys, say, workers, progress, len(demos), total
     )
+    _check_keys(rollout_rows, rollout_keys, paths)
     summary = summary_frame(demo_rows + rollout_rows)
-    write_bytes_atomic(paths.summary, summary.to_csv(index=False).encode())
+    csv = summary.to_csv(index=False).encode()
+    write_bytes_atomic(paths.summary, csv)
+    run_keys = {spec.run_id: key for spec, key in [*demo_keys.items(), *rollout_keys.items()]}
+    write_json_atomic(
+        paths.summary_provenance,
+        {
+            "scenario": scenario.name,
+            "scenario_sha256": scenario.digest(),
+            "code_version": code_version(),
+            "demos_key": demos_key(scenario),
+            "policy_key": policy_key(scenario),
+            "policy_sha256": policy_digest,
+            "run_count": len(summary),
+            "run_keys": run_keys,
+            "summary_sha256": hashlib.sha256(csv).hexdigest(),
+        },
+    )
     return summary
 
 
