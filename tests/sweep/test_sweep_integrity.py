@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -123,25 +124,37 @@ def test_an_edited_controller_rerecords_the_demos_into_a_new_cache(
     )
 
 
+def truncate(path: Path) -> None:
+    path.write_bytes(path.read_bytes()[:2000])
+
+
+CORRUPTIONS: dict[str, tuple[str, Callable[[Path], object], str]] = {
+    # finding 2: both used to be taken as done
+    "empty JSON object": (".json", lambda p: p.write_text("{}\n"), "missing keys"),
+    "truncated trace": (".parquet", truncate, "not a readable Parquet trace"),
+    # finding 15: a trace without its row, and a row that is not JSON
+    "metrics row missing": (".json", Path.unlink, "missing (its trace has no metrics row)"),
+    "corrupt JSON": (".json", lambda p: p.write_text('{"kind": '), "not valid JSON"),
+}
+
+
+@pytest.mark.parametrize("corruption", list(CORRUPTIONS))
 def test_invalid_run_files_are_rerun_naming_the_file(
-    finished: Finished, replay: Replay, tmp_path: Path
+    finished: Finished, replay: Replay, tmp_path: Path, corruption: str
 ) -> None:
-    """Finding 2: an empty-object JSON and a truncated trace used to be taken as done."""
+    suffix, corrupt, reason = CORRUPTIONS[corruption]
     root = finished.copy(tmp_path / "sweep")
-    (root / "runs" / f"{ROLLOUT}.json").write_text("{}\n")
-    demo_trace = root / "runs" / "demo-000000.parquet"
-    demo_trace.write_bytes(demo_trace.read_bytes()[:2000])
+    path = root / "runs" / f"{ROLLOUT}{suffix}"
+    corrupt(path)
     log = Log()
     summary = log.sweep(finished.scenario, root)
-    assert replay.executed == ["demo-000000", ROLLOUT]
-    assert len(log.messages) == 2
-    assert log.messages[0].startswith(f"{demo_trace}: not a readable Parquet trace")
-    assert log.messages[1].startswith(f"{root / 'runs' / ROLLOUT}.json: missing keys")
-    assert all(
-        m.endswith("rerunning " + r) for m, r in zip(log.messages, replay.executed, strict=True)
-    )
+    assert replay.executed == [ROLLOUT]
+    assert len(log.messages) == 1
+    assert log.messages[0].startswith(f"{path}: {reason}")
+    assert log.messages[0].endswith(f"; rerunning {ROLLOUT}")
     assert (root / "summary.csv").read_bytes() == (finished.root / "summary.csv").read_bytes()
     assert summary["seed"].dtype == "int64"
+    assert list(summary["strategy"]) == ["demo", "be"]
 
 
 def test_a_demo_whose_episode_is_gone_is_recorded_again(
@@ -172,12 +185,12 @@ def test_duplicate_grid_entries_are_run_and_counted_once(
     root = finished.copy(tmp_path / "sweep")
     log = Log()
     summary = log.sweep(doubled, root)
+    assert list(summary["kind"]) == ["demo", "rollout"]
     assert replay.executed == []
     assert log.messages == [
         f"{doubled}: experiment.strategies: 'be' is listed 2 times; it is run once",
         f"{doubled}: experiment.latencies_ms: 300.0 is listed 2 times; it is run once",
     ]
-    assert list(summary["kind"]) == ["demo", "rollout"]
     assert (root / "summary.csv").read_bytes() == (finished.root / "summary.csv").read_bytes()
 
 
