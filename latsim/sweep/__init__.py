@@ -1,10 +1,19 @@
 """Scenario sweeps: demos, the fitted policy and strategies x latencies x seeds of rollouts,
-run in a process pool, resumable, one atomically written file per run."""
+run in a process pool, resumable; each run's trace and metrics row are written atomically
+and record the key of what produced them, so stale or invalid runs are rerun, never reused
+(``docs/sweeps.md``)."""
 
 from __future__ import annotations
 
 from latsim.metrics import SUMMARY_COLUMNS
-from latsim.sweep.plan import RunSpec, demo_specs, demos_key, policy_key, rollout_specs
+from latsim.sweep.plan import (
+    RunSpec,
+    demo_specs,
+    demos_key,
+    duplicate_entries,
+    policy_key,
+    rollout_specs,
+)
 from latsim.sweep.runner import (
     SweepPaths,
     print_progress,
@@ -18,6 +27,7 @@ __all__ = [
     "SweepPaths",
     "demo_specs",
     "demos_key",
+    "duplicate_entries",
     "policy_key",
     "print_progress",
     "rollout_specs",

@@ -27,7 +27,8 @@ e.g. ``[controller]`` records the demos afresh into a new cache directory.
 (:meth:`Scenario.digest`), ``scenario`` (name), ``code_version``, ``demos_key``,
 ``policy_key``, ``policy_sha256``, ``run_count``, ``run_keys`` (run id -> run key, in
 summary order) and ``summary_sha256`` (SHA-256 of summary.csv's bytes). It is written
-after summary.csv; both are rewritten by every finished sweep.
+after summary.csv; both are rewritten by every finished sweep. ``docs/sweeps.md`` has
+the details.
 """
 
 from __future__ import annotations
