@@ -298,6 +298,20 @@ def _check_keys(rows: list[dict[str, Any]], keys: Mapping[RunSpec, str], paths: 
             )
 
 
+def _fitted_policy(scenario: Scenario, paths: SweepPaths, notify: Notify) -> str:
+    """Fit the policy unless a readable one is cached; return its content hash."""
+    refit = False
+    if paths.policy.exists():
+        try:
+            KNNPolicy.load(paths.policy)
+        except DataError as exc:
+            notify(f"{exc}; fitting the policy again")
+            refit = True
+    if refit or not paths.policy.exists():
+        fit_knn_policy(paths.demos, paths.policy, k=scenario.policy.k, overwrite=refit)
+    return policy_sha256(paths.policy)
+
+
 def run_sweep(
     scenario_path: str | os.PathLike[str],
     out: str | os.PathLike[str],
@@ -345,9 +359,7 @@ def run_sweep(
             f"{len(list_episodes(paths.demos))}; delete the cache directory to re-record"
         )
     refresh_dataset_summary(paths.demos)
-    if not (paths.policy / "policy.json").exists():
-        fit_knn_policy(paths.demos, paths.policy, k=scenario.policy.k)
-    policy_digest = policy_sha256(paths.policy)
+    policy_digest = _fitted_policy(scenario, paths, say)
     inputs = replace(inputs, policy_dir=str(paths.policy), policy_sha256=policy_digest)
     rollout_keys = {
         spec: run_provenance(scenario, spec, policy_digest)[RUN_KEY] for spec in rollouts

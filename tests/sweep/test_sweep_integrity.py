@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -14,8 +15,10 @@ import pytest
 from sweep_fixtures import Finished, Replay, write_scenario
 
 from latsim.data import list_episodes, read_dataset_info
+from latsim.policy import KNNPolicy
 from latsim.provenance import code_version
 from latsim.sim.keys import demos_key, policy_key
+from latsim.sim.runs import RunResult
 from latsim.sim.scenario import load
 from latsim.sim.trace import read_trace
 from latsim.sweep import RunSpec, SweepPaths, run_sweep
@@ -237,3 +240,47 @@ def test_a_worker_reloads_an_edited_scenario_and_refuses_an_unplanned_one(
     assert _worker_state(RunInputs(str(path), second.digest(), "", ""))[0] == second
     with pytest.raises(Exception, match="changed while the sweep ran"):
         _worker_state(RunInputs(str(path), first.digest(), "", ""))
+
+
+def test_a_damaged_cached_policy_is_fitted_again(
+    finished: Finished, replay: Replay, tmp_path: Path
+) -> None:
+    root = finished.copy(tmp_path / "sweep")
+    policy = SweepPaths.of(root, load(finished.scenario)).policy
+    (policy / "arrays.npz").unlink()
+    log = Log()
+    log.sweep(finished.scenario, root)
+    assert log.messages[0].startswith(str(policy))
+    assert log.messages[0].endswith("; fitting the policy again")
+    assert KNNPolicy.load(policy).describe()["policy"]["k"] == 5
+    row = json.loads((root / "runs" / f"{ROLLOUT}.json").read_text())
+    assert row["policy_sha256"] == policy_sha256(policy)
+
+
+def test_a_metric_that_is_not_a_number_is_recorded_as_null_and_reused(
+    finished: Finished, replay: Replay, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A rollout without contact has no contact force (NaN); its row used to be unwritable."""
+    replayed = replay.run_rollout
+
+    def without_contact(*args: Any, **kwargs: Any) -> RunResult:
+        result = replayed(*args, **kwargs)
+        table = result.table.copy()
+        table.loc[table["stream"] == "wrench", ["fx", "fy", "fz"]] = 0.0
+        return RunResult(result.outcome, table, result.metadata)
+
+    monkeypatch.setattr("latsim.sweep.runner.run_rollout", without_contact)
+    root = finished.copy(tmp_path / "sweep")
+    (root / "runs" / f"{ROLLOUT}.json").unlink()
+    first = Log()
+    summary = first.sweep(finished.scenario, root)
+    assert first.ran == [ROLLOUT]
+    assert (
+        json.loads((root / "runs" / f"{ROLLOUT}.json").read_text())["contact_force_rms_n"] is None
+    )
+    assert math.isnan(summary.loc[1, "contact_force_rms_n"])
+    csv = (root / "summary.csv").read_bytes()
+    again = Log()
+    pd.testing.assert_frame_equal(again.sweep(finished.scenario, root), summary)
+    assert (again.ran, again.messages) == ([], [])
+    assert (root / "summary.csv").read_bytes() == csv
