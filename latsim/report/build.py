@@ -7,7 +7,12 @@ Reads ``DIR/summary.csv`` and ``DIR/runs/*.parquet`` and writes, each atomically
 - ``DIR/table.md``: the paper's Table 1 for the sweep beside the published one
   (:mod:`latsim.report.table`);
 - ``DIR/figures/boxplots.png``, ``DIR/figures/progress_<latency>ms.png`` per latency and
-  ``DIR/figures/timing_<latency>ms.png`` at 300 ms (or the middle latency present).
+  ``DIR/figures/timing_<latency>ms.png`` at 300 ms (or the middle latency present);
+- ``DIR/report.json``: what produced the report (the SHA-256 of summary.csv, the latsim
+  code version) and the SHA-256 of every file above.
+
+When the sweep wrote ``DIR/summary.json``, summary.csv must be the table it records and
+only the traces of the runs it lists are read.
 
 The same directory gives the same bytes: nothing depends on the clock, the directory
 listing order or a random draw.
@@ -15,15 +20,17 @@ listing order or a random draw.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
 
 import pandas as pd
 
-from latsim.atomic import write_text_atomic
+from latsim.atomic import write_json_atomic, write_text_atomic
 from latsim.errors import DataError
 from latsim.metrics import compare_strategies
+from latsim.provenance import code_version
 from latsim.report.boxplots import boxplot_figure
 from latsim.report.labels import BASELINES, REFERENCE, latency_label
 from latsim.report.progress import progress_figure
@@ -32,6 +39,7 @@ from latsim.report.sweep_data import (
     load_progress,
     middle_latency,
     read_summary,
+    read_summary_record,
     trace_paths,
 )
 from latsim.report.table import median_table, report_markdown
@@ -39,6 +47,7 @@ from latsim.report.timing import pick_timing_runs, timing_figure
 
 STATS_FILE: Final[str] = "stats.csv"
 TABLE_FILE: Final[str] = "table.md"
+RECORD_FILE: Final[str] = "report.json"
 FIGURES_DIR: Final[str] = "figures"
 
 
@@ -77,10 +86,12 @@ def build_report(sweep_dir: str | Path) -> ReportFiles:
     """
     root = Path(sweep_dir)
     summary = read_summary(root / SUMMARY_FILE)
+    record = read_summary_record(root)
+    run_ids = None if record is None else record.run_ids
     rollouts = summary[summary["kind"] == "rollout"]
     if rollouts.empty:
         raise DataError(f"{root / SUMMARY_FILE}: expected rollout rows, found none")
-    if not trace_paths(root):
+    if not trace_paths(root, run_ids):
         raise DataError(f"{root}: expected run traces in runs/*.parquet, found none")
 
     stats = compare_strategies(summary, REFERENCE, BASELINES)
@@ -88,7 +99,7 @@ def build_report(sweep_dir: str | Path) -> ReportFiles:
     figures = root / FIGURES_DIR
     figures.mkdir(parents=True, exist_ok=True)
 
-    runs = load_progress(root)
+    runs = load_progress(root, run_ids)
     boxplots = boxplot_figure(
         summary, stats, figures / "boxplots.png", table.latencies, table.strategies
     )
@@ -118,7 +129,7 @@ def build_report(sweep_dir: str | Path) -> ReportFiles:
         )
     stats_path = write_text_atomic(root / STATS_FILE, stats_csv_text(stats))
     table_path = write_text_atomic(root / TABLE_FILE, report_markdown(table, stats, links))
-    return ReportFiles(
+    files = ReportFiles(
         stats_csv=stats_path,
         table_md=table_path,
         boxplots_png=boxplots,
@@ -126,3 +137,15 @@ def build_report(sweep_dir: str | Path) -> ReportFiles:
         progress_png=progress,
         timing_png=timing,
     )
+    write_json_atomic(
+        root / RECORD_FILE,
+        {
+            "summary_sha256": hashlib.sha256((root / SUMMARY_FILE).read_bytes()).hexdigest(),
+            "code_version": code_version(),
+            "files": {
+                p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+                for p in files.paths()
+            },
+        },
+    )
+    return files

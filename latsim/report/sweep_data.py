@@ -4,6 +4,10 @@ Layout of a sweep directory DIR (written by :mod:`latsim.sweep`):
 
 - ``DIR/summary.csv``: one row per run, columns
   :data:`latsim.metrics.SUMMARY_COLUMNS` (``inference_latency_ms`` empty for demos);
+- ``DIR/summary.json``: what produced ``summary.csv`` (written by the sweep after it), with
+  the SHA-256 of its bytes and the id of every run; when present, :func:`read_summary_record`
+  refuses a summary.csv whose bytes differ (cut at a line end, edited, or from another
+  sweep) and the report reads only the traces of the runs it lists;
 - ``DIR/runs/*.parquet``: one trace per run (``docs/traces.md``); what a run is comes from
   its metadata, never from its file name. Names starting with ``.`` (temporary files of
   an interrupted write) are skipped.
@@ -12,7 +16,9 @@ Layout of a sweep directory DIR (written by :mod:`latsim.sweep`):
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
+import json
 import math
 from collections import Counter
 from collections.abc import Sequence
@@ -29,6 +35,7 @@ from latsim.metrics import METRIC_COLUMNS, SUMMARY_COLUMNS
 from latsim.sim.trace import Trace, read_trace
 
 SUMMARY_FILE: Final[str] = "summary.csv"
+SUMMARY_RECORD_FILE: Final[str] = "summary.json"
 RUNS_DIR: Final[str] = "runs"
 _TRUE: Final[frozenset[str]] = frozenset({"true", "1", "yes"})
 _FALSE: Final[frozenset[str]] = frozenset({"false", "0", "no"})
@@ -313,12 +320,78 @@ def _require(metadata: dict[str, Any], key: str, path: Path) -> Any:
     return metadata[key]
 
 
-def trace_paths(sweep_dir: str | Path) -> tuple[Path, ...]:
-    """``DIR/runs/*.parquet`` without hidden (temporary) files, sorted by name."""
+@dataclass(frozen=True, slots=True)
+class SummaryRecord:
+    """The checked contents of ``summary.json``.
+
+    :param path: the file.
+    :param summary_sha256: SHA-256 of the summary.csv bytes it describes.
+    :param run_ids: every run of the sweep (the trace file stems under ``runs/``).
+    :param code_version: the latsim that wrote the summary.
+    """
+
+    path: Path
+    summary_sha256: str
+    run_ids: frozenset[str]
+    code_version: str
+
+
+def read_summary_record(sweep_dir: str | Path) -> SummaryRecord | None:
+    """``DIR/summary.json`` checked against ``DIR/summary.csv``; None if the sweep wrote none
+    (a sweep of an older latsim, or a summary assembled by hand).
+
+    :raises DataError: the record is malformed, or summary.csv's bytes are not the ones it
+        records (the message names both files).
+    """
+    root = Path(sweep_dir)
+    path = root / SUMMARY_RECORD_FILE
+    if not path.exists():
+        return None
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(f"{path}: expected the sweep's summary record (JSON): {exc}") from None
+    digest = document.get("summary_sha256") if isinstance(document, dict) else None
+    run_keys = document.get("run_keys") if isinstance(document, dict) else None
+    if not isinstance(digest, str) or not isinstance(run_keys, dict):
+        raise DataError(
+            f"{path}: expected an object with 'summary_sha256' (string) and 'run_keys' "
+            f"(object); rerun the sweep to rewrite it"
+        )
+    summary = root / SUMMARY_FILE
+    try:
+        actual = hashlib.sha256(summary.read_bytes()).hexdigest()
+    except OSError as exc:
+        raise DataError(f"{summary}: cannot read the summary table: {exc.strerror}") from None
+    if actual != digest:
+        raise DataError(
+            f"{summary}: its bytes (sha256 {actual[:16]}) are not the ones {path.name} records "
+            f"(sha256 {digest[:16]}): the table was cut, edited or copied from another sweep; "
+            f"rerun the sweep to rewrite both"
+        )
+    return SummaryRecord(
+        path=path,
+        summary_sha256=digest,
+        run_ids=frozenset(str(k) for k in run_keys),
+        code_version=str(document.get("code_version", "")),
+    )
+
+
+def trace_paths(
+    sweep_dir: str | Path, run_ids: frozenset[str] | None = None
+) -> tuple[Path, ...]:
+    """``DIR/runs/*.parquet`` without hidden (temporary) files, sorted by name; only the
+    runs in *run_ids* when given (traces of runs no longer in the sweep are left out)."""
     runs = Path(sweep_dir) / RUNS_DIR
     if not runs.is_dir():
         return ()
-    return tuple(sorted(p for p in runs.glob("*.parquet") if not p.name.startswith(".")))
+    return tuple(
+        sorted(
+            p
+            for p in runs.glob("*.parquet")
+            if not p.name.startswith(".") and (run_ids is None or p.stem in run_ids)
+        )
+    )
 
 
 def run_progress(path: Path, trace: Trace) -> RunProgress:
@@ -348,10 +421,13 @@ def run_progress(path: Path, trace: Trace) -> RunProgress:
     )
 
 
-def load_progress(sweep_dir: str | Path) -> tuple[RunProgress, ...]:
-    """Task progression of every trace in ``DIR/runs``, ordered by kind, strategy, latency,
-    seed and file name (so the figures do not depend on the directory listing)."""
-    runs = [run_progress(p, read_trace(p)) for p in trace_paths(sweep_dir)]
+def load_progress(
+    sweep_dir: str | Path, run_ids: frozenset[str] | None = None
+) -> tuple[RunProgress, ...]:
+    """Task progression of every trace in ``DIR/runs`` (of *run_ids* only, when given),
+    ordered by kind, strategy, latency, seed and file name (so the figures do not depend on
+    the directory listing)."""
+    runs = [run_progress(p, read_trace(p)) for p in trace_paths(sweep_dir, run_ids)]
     return tuple(
         sorted(
             runs,
