@@ -273,3 +273,16 @@ def test_predict_rejects_histories_and_observations_that_do_not_fit() -> None:
         policy.predict([observe(observations[0], anchor=np.zeros(7))])
     with pytest.raises(DataError, match="observation vector must be finite, found nan at index 2"):
         policy.neighbours(np.where(np.arange(35) == 2, np.nan, 0.0))
+
+
+def test_fit_normalises_at_the_quantile_levels_it_is_given() -> None:
+    # guards the k-NN's own use of q_lower / q_upper (the defaults would pass any other test)
+    observations, actions, layout = random_demos(np.random.default_rng(3))
+    policy = KNNPolicy.fit(observations, actions, layout, q_lower=0.2, q_upper=0.7)
+    for normaliser, data in (
+        (policy.observation_normalizer, observations),
+        (policy.action_normalizer, actions.reshape(-1, actions.shape[-1])),
+    ):
+        assert (normaliser.q_lower, normaliser.q_upper) == (0.2, 0.7)
+        np.testing.assert_allclose(normaliser.lower, np.quantile(data, 0.2, axis=0))
+        np.testing.assert_allclose(normaliser.upper, np.quantile(data, 0.7, axis=0))
