@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from latsim import __version__
-from latsim.errors import LatsimError
+from latsim.errors import Interrupted, LatsimError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -238,6 +238,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     try:
         code: int = handler(args)
+    except Interrupted as exc:
+        print(f"latsim: {exc}", file=sys.stderr)
+        return exc.exit_code
     except LatsimError as exc:
         print(f"latsim: error: {exc}", file=sys.stderr)
         return 2

@@ -21,7 +21,6 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,7 +29,7 @@ import pandas as pd
 
 from latsim.atomic import write_bytes_atomic, write_json_atomic
 from latsim.data import create_dataset, list_episodes, refresh_dataset_summary, write_episode
-from latsim.errors import ConfigError, DataError
+from latsim.errors import ConfigError, DataError, Interrupted
 from latsim.fitting import fit_knn_policy
 from latsim.metrics import SUMMARY_COLUMNS, metrics_from_trace, metrics_row
 from latsim.policy import KNNPolicy
@@ -38,6 +37,7 @@ from latsim.sim.runs import demo_name, record_demo, run_rollout
 from latsim.sim.scenario import Scenario, load
 from latsim.sim.trace import read_trace
 from latsim.sweep.plan import RunSpec, demo_specs, demos_key, policy_key, rollout_specs
+from latsim.sweep.pool import InterruptiblePool
 
 Progress = Callable[[int, int, RunSpec, dict[str, Any] | None], None]
 """Called after each run: (done so far, total, the run, its row or None if it was skipped)."""
@@ -130,6 +130,7 @@ def _execute_all(
     progress: Progress | None,
     done_before: int,
     total: int,
+    earlier: Iterable[dict[str, Any]] = (),
 ) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
     todo: list[RunSpec] = []
@@ -144,28 +145,33 @@ def _execute_all(
         if progress is not None:
             progress(count, total, spec, None)
     args = (scenario_path, str(paths.runs), policy_dir, str(paths.demos))
-    if jobs <= 1 or len(todo) <= 1:
-        for spec in todo:
-            row = execute_run(spec, *args)
-            rows.append(row)
-            count += 1
-            if progress is not None:
-                progress(count, total, spec, row)
-        return rows
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        pending: dict[Future[dict[str, Any]], RunSpec] = {
-            pool.submit(execute_run, spec, *args): spec for spec in todo
-        }
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                spec = pending.pop(future)
-                row = future.result()
+    workers = 0 if jobs <= 1 or len(todo) <= 1 else jobs  # 0: in this process
+    try:
+        with InterruptiblePool(workers) as pool:
+            for index, row in pool.imap_unordered(
+                execute_run, [(spec, *args) for spec in todo], names=[s.run_id for s in todo]
+            ):
                 rows.append(row)
                 count += 1
                 if progress is not None:
-                    progress(count, total, spec, row)
+                    progress(count, total, todo[index], row)
+    except Interrupted as exc:
+        raise _interrupted(paths, [*earlier, *rows], total, exc) from None
     return rows
+
+
+def _interrupted(
+    paths: SweepPaths, rows: list[dict[str, Any]], total: int, exc: Interrupted
+) -> Interrupted:
+    """Write the summary of the runs that finished; the error saying how to resume."""
+    where = ""
+    if rows:
+        write_bytes_atomic(paths.summary, summary_frame(rows).to_csv(index=False).encode())
+        where = f", summarised in {paths.summary}"
+    return Interrupted(
+        exc.signal_number,
+        f"{exc}: {len(rows)} of {total} runs done{where}; rerun the same command to resume",
+    )
 
 
 def run_sweep(
@@ -214,6 +220,7 @@ def run_sweep(
         progress,
         len(demos),
         total,
+        earlier=demo_rows,
     )
     summary = summary_frame(demo_rows + rollout_rows)
     write_bytes_atomic(paths.summary, summary.to_csv(index=False).encode())

@@ -1,0 +1,461 @@
+"""An interruptible process pool: stops promptly on SIGINT / SIGTERM and leaves no orphans.
+
+:class:`InterruptiblePool` runs picklable tasks in worker processes (or, with
+``workers=0``, one after the other in the calling process) and hands each result back as
+soon as it is ready::
+
+    with InterruptiblePool(workers=4) as pool:
+        for index, result in pool.imap_unordered(function, [(a, b), (c, d)]):
+            ...                               # results that finished are delivered here
+
+The contract:
+
+- **Signals.** While the ``with`` block runs, SIGINT (``KeyboardInterrupt``) and SIGTERM
+  (a handler the pool installs on entry and restores on exit, if it is used from the main
+  thread and SIGTERM is not ignored) stop the pool: nothing more is started, the tasks not
+  yet started are dropped, the running workers get SIGTERM, then SIGKILL after
+  ``grace_s``, and the block raises :class:`latsim.errors.Interrupted` with the signal's
+  number (exit code 130 / 143). Results handed out before the signal stay handed out, so
+  the caller can record what finished; it catches ``Interrupted``, does so, and re-raises.
+  The signal may arrive anywhere in the block, in the pool or in the caller's loop body.
+  A second signal while the workers are being stopped only hurries them to SIGKILL.
+  The same holds for ``workers=0``: the signal interrupts the running task itself.
+- **Workers.** A worker ignores SIGINT (a Ctrl-C reaches the whole process group; the
+  parent coordinates, so the workers print no tracebacks of their own). On SIGTERM it
+  raises ``SystemExit`` inside the running task, so cleanup handlers run (the atomic
+  writers of :mod:`latsim.atomic` remove their temporary files) and a file is either
+  complete under its final name or absent.
+- **No orphans.** Workers die with their parent, however it dies (even ``kill -9``): on
+  Linux through ``prctl(PR_SET_PDEATHSIG, SIGKILL)``, checked against the expected parent
+  pid right after it is set (the parent may have died before); everywhere through a
+  daemon thread that polls ``os.getppid()`` every ``parent_poll_s`` and exits the worker
+  when the parent is gone. ``PR_SET_PDEATHSIG`` fires when the *thread* that started the
+  worker ends, so use a pool only from the thread that entered it.
+- **Errors.** An exception raised by a task is re-raised in the parent (its remote
+  traceback as ``__cause__``) after the other workers are stopped. A worker that dies
+  without an answer raises :class:`WorkerDied`.
+
+Workers are forked on Linux (fast to start; they inherit the parent's imported modules and
+module globals, so a task must not rely on module state the parent may have set for
+something else) and started the platform's default way elsewhere; they live as long as
+the pool and run one task at a time, so tasks not yet started are only in the parent.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import multiprocessing
+import multiprocessing.connection
+import multiprocessing.process
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from types import FrameType, TracebackType
+from typing import Any, TypeVar
+
+from latsim.errors import Interrupted, LatsimError
+
+__all__ = ["InterruptiblePool", "WorkerDied"]
+
+R = TypeVar("R")
+
+_PR_SET_PDEATHSIG = 1
+"""From <linux/prctl.h>."""
+
+_PARENT_GONE_EXIT = 70
+"""Exit status of a worker that found its parent gone (sysexits' EX_SOFTWARE)."""
+
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+_WAKE_S = 0.1
+"""Longest wait for results before the parent looks at signals again."""
+
+
+class WorkerDied(LatsimError, RuntimeError):
+    """A worker process ended without answering (killed, out of memory, ``os._exit``).
+
+    :param pid: the worker's process id.
+    :param task: what it was running, or None if it was idle.
+    :param exitcode: its exit status (negative: the signal that killed it).
+    """
+
+    def __init__(self, pid: int, task: str | None, exitcode: int | None) -> None:
+        if exitcode is not None and exitcode < 0:
+            how = f"killed by signal {-exitcode} ({_signal_name(-exitcode)})"
+        else:
+            how = f"exit status {exitcode}"
+        doing = f"while running {task}" if task is not None else "while idle"
+        super().__init__(
+            f"worker process {pid} died ({how}) {doing}; its results were not recorded, "
+            "rerun to run it again"
+        )
+        self.pid = pid
+        self.task = task
+        self.exitcode = exitcode
+
+
+class _RemoteTraceback(Exception):
+    """The formatted traceback of an exception raised in a worker (set as its cause)."""
+
+    def __init__(self, text: str) -> None:
+        super().__init__(text)
+        self.text = text
+
+    def __str__(self) -> str:
+        return f'\n"""\n{self.text}"""'
+
+
+class _SignalReceived(BaseException):
+    """Raised by the pool's SIGTERM handler; a BaseException so that no ``except
+    Exception`` in a task swallows it. The pool turns it into :class:`Interrupted`."""
+
+    def __init__(self, signal_number: int) -> None:
+        super().__init__(signal_number)
+        self.signal_number = signal_number
+
+
+def _signal_name(number: int) -> str:
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
+
+
+def _signal_of(exc: BaseException | None) -> int | None:
+    """The signal an exception stands for (KeyboardInterrupt is SIGINT), or None."""
+    if isinstance(exc, KeyboardInterrupt):
+        return int(signal.SIGINT)
+    if isinstance(exc, _SignalReceived):
+        return exc.signal_number
+    return None
+
+
+def _raise_signal_received(signal_number: int, frame: FrameType | None) -> None:
+    raise _SignalReceived(signal_number)
+
+
+# -- in the worker ---------------------------------------------------------------------------
+
+
+def _set_parent_death_signal() -> None:
+    """Ask Linux to SIGKILL this process when its parent (thread) ends; no-op elsewhere."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return
+    prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
+    prctl.restype = ctypes.c_int
+    prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+
+
+def _watch_parent(parent_pid: int, poll_s: float) -> None:
+    """Exit this process as soon as its parent is no longer *parent_pid* (it died and the
+    process was re-parented). Runs in a daemon thread."""
+    while True:
+        time.sleep(poll_s)
+        if os.getppid() != parent_pid:
+            os._exit(_PARENT_GONE_EXIT)
+
+
+def guard_parent(parent_pid: int, *, poll_s: float = 0.5, death_signal: bool = True) -> None:
+    """Make the calling process die when its parent *parent_pid* dies.
+
+    Sets the Linux parent-death signal (if *death_signal*), then exits at once if the
+    parent is already gone (it may have died before the signal was set), then starts a
+    daemon thread that polls ``os.getppid()`` every *poll_s* seconds, the portable fallback.
+    Called first thing in every worker; public so that tests can exercise it alone.
+    """
+    if death_signal:
+        _set_parent_death_signal()
+    if os.getppid() != parent_pid:
+        os._exit(_PARENT_GONE_EXIT)
+    threading.Thread(
+        target=_watch_parent, args=(parent_pid, poll_s), name="latsim-parent-watch", daemon=True
+    ).start()
+
+
+def _exit_on_signal(signal_number: int, frame: FrameType | None) -> None:
+    raise SystemExit(128 + signal_number)
+
+
+def _worker_main(
+    conn: multiprocessing.connection.Connection, parent_pid: int, parent_poll_s: float
+) -> None:
+    """A worker: run the tasks the parent sends, one at a time, until it sends None."""
+    guard_parent(parent_pid, poll_s=parent_poll_s)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _exit_on_signal)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)  # blocked around the start
+    while True:
+        try:
+            message = conn.recv()
+        except EOFError:
+            return
+        if message is None:
+            return
+        index, function, args = message
+        try:
+            reply: tuple[int, bool, Any, str | None] = (index, True, function(*args), None)
+        except Exception as exc:
+            reply = (index, False, exc, traceback.format_exc())
+        try:
+            conn.send(reply)
+        except Exception as exc:  # the result or the exception does not pickle
+            substitute = RuntimeError(
+                f"the task's {'result' if reply[1] else 'exception'} "
+                f"cannot be sent back: {exc!r}; was {reply[2]!r}"
+            )
+            conn.send((index, False, substitute, reply[3] or traceback.format_exc()))
+
+
+# -- in the parent ---------------------------------------------------------------------------
+
+
+@dataclass(slots=True)
+class _Worker:
+    process: multiprocessing.process.BaseProcess
+    conn: multiprocessing.connection.Connection
+    task: int | None = None
+
+    @property
+    def pid(self) -> int:
+        assert self.process.pid is not None
+        return self.process.pid
+
+
+class InterruptiblePool:
+    """A process pool that a signal stops within seconds; see the module docstring.
+
+    :param workers: worker processes (started as tasks need them); 0 runs the tasks in the
+        calling process, one after the other, with the same signal handling.
+    :param grace_s: how long stopped workers get to clean up after SIGTERM before SIGKILL.
+    :param parent_poll_s: how often a worker checks that its parent is alive (the fallback
+        where the Linux parent-death signal is not available).
+    """
+
+    def __init__(self, workers: int, *, grace_s: float = 2.0, parent_poll_s: float = 0.5) -> None:
+        if workers < 0:
+            raise ValueError(f"workers must be >= 0, got {workers}")
+        self.workers = workers
+        self.grace_s = grace_s
+        self.parent_poll_s = parent_poll_s
+        self._context = multiprocessing.get_context(
+            "fork" if sys.platform.startswith("linux") else None
+        )
+        self._pool: list[_Worker] = []
+        self._entered = False
+        self._previous_sigterm: Any = None
+        self._handles_signals = False
+        self._hurry = False
+
+    # -- lifetime ---------------------------------------------------------------------------
+
+    def __enter__(self) -> InterruptiblePool:
+        self._entered = True
+        self._handles_signals = threading.current_thread() is threading.main_thread()
+        if self._handles_signals:
+            self._previous_sigterm = signal.getsignal(signal.SIGTERM)
+            if self._previous_sigterm is not signal.SIG_IGN:
+                signal.signal(signal.SIGTERM, _raise_signal_received)
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        # an Interrupted raised in the block (a nested pool) goes on as it is
+        signal_number = None if isinstance(exc, Interrupted) else _signal_of(exc)
+        try:
+            if exc is None:
+                try:
+                    self._close()
+                except (KeyboardInterrupt, _SignalReceived) as late:
+                    signal_number = _signal_of(late)
+        finally:
+            try:
+                self._terminate()
+            finally:
+                self._entered = False
+                if self._handles_signals:
+                    previous = self._previous_sigterm
+                    signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+        if signal_number is not None:
+            raise Interrupted(
+                signal_number, f"interrupted by {_signal_name(signal_number)}"
+            ) from None
+
+    @property
+    def pids(self) -> list[int]:
+        """The process ids of the workers started so far and not yet stopped."""
+        return [worker.pid for worker in self._pool]
+
+    # -- running tasks ----------------------------------------------------------------------
+
+    def imap_unordered(
+        self,
+        function: Callable[..., R],
+        tasks: Sequence[tuple[Any, ...]],
+        *,
+        names: Sequence[str] | None = None,
+    ) -> Iterator[tuple[int, R]]:
+        """Run ``function(*tasks[i])`` for every i; yield ``(i, result)`` as each finishes.
+
+        :param function: a picklable (module-level) function.
+        :param tasks: the argument tuples, picklable.
+        :param names: what each task is, for messages (default ``task <i>``).
+        :raises Exception: the first exception a task raised.
+        :raises WorkerDied: if a worker ended without answering.
+        """
+        if not self._entered:
+            raise RuntimeError("use InterruptiblePool in a with block")
+        label = (lambda i: names[i]) if names is not None else (lambda i: f"task {i}")
+        if self.workers == 0:
+            for index, args in enumerate(tasks):
+                yield index, function(*args)
+            return
+        queue = deque(enumerate(tasks))
+        busy: dict[int, _Worker] = {}  # task index -> worker
+        while queue or busy:
+            while queue:
+                worker = self._idle_worker()
+                if worker is None:
+                    break
+                index, args = queue.popleft()
+                worker.task = index
+                busy[index] = worker
+                try:
+                    worker.conn.send((index, function, args))
+                except OSError:  # it died since it last answered
+                    raise self._died(worker, label) from None
+            # a timeout, so that a signal delivered to another thread of this process is
+            # handled (by the main thread, between two waits) within a fraction of a second
+            ready = multiprocessing.connection.wait(
+                [w.conn for w in busy.values()] + [w.process.sentinel for w in self._pool],
+                timeout=_WAKE_S,
+            )
+            for worker in list(self._pool):
+                if worker.task is not None and worker.conn in ready:
+                    try:
+                        index, ok, payload, remote = worker.conn.recv()
+                    except (EOFError, OSError):
+                        raise self._died(worker, label) from None
+                    del busy[index]
+                    worker.task = None
+                    if not ok:
+                        if remote is not None and isinstance(payload, BaseException):
+                            payload.__cause__ = _RemoteTraceback(remote)
+                        raise payload
+                    yield index, payload
+                elif worker.process.sentinel in ready and not worker.conn.poll():
+                    raise self._died(worker, label)
+
+    def _idle_worker(self) -> _Worker | None:
+        for worker in self._pool:
+            if worker.task is None:
+                return worker
+        if len(self._pool) >= self.workers:
+            return None
+        return self._start_worker()
+
+    def _start_worker(self) -> _Worker:
+        parent_conn, child_conn = self._context.Pipe(duplex=True)
+        process = self._context.Process(
+            target=_worker_main,
+            args=(child_conn, os.getpid(), self.parent_poll_s),
+            name=f"latsim-worker-{len(self._pool)}",
+            daemon=True,
+        )
+        # the child inherits the mask: no signal reaches it before its own handlers are set
+        masked = hasattr(signal, "pthread_sigmask")
+        if masked:
+            signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+        try:
+            process.start()
+        finally:
+            if masked:
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+            child_conn.close()
+        worker = _Worker(process, parent_conn)
+        self._pool.append(worker)
+        return worker
+
+    def _died(self, worker: _Worker, label: Callable[[int], str]) -> WorkerDied:
+        worker.process.join(1.0)
+        task = None if worker.task is None else label(worker.task)
+        return WorkerDied(worker.pid, task, worker.process.exitcode)
+
+    # -- stopping ---------------------------------------------------------------------------
+
+    def _close(self) -> None:
+        """Normal end: ask idle workers to exit and give them a moment to do so."""
+        for worker in self._pool:
+            if worker.task is None and worker.process.is_alive():
+                with contextlib.suppress(OSError):
+                    worker.conn.send(None)
+        deadline = time.monotonic() + self.grace_s
+        for worker in self._pool:
+            worker.process.join(max(0.0, deadline - time.monotonic()))
+
+    def _terminate(self) -> None:
+        """Stop every worker still alive: SIGTERM, then SIGKILL after the grace period.
+
+        Further SIGINT / SIGTERM meanwhile only cut the grace period short."""
+        if not self._pool:
+            return
+        with self._signals_deferred():
+            alive = [w for w in self._pool if w.process.is_alive()]
+            for worker in alive:
+                worker.process.terminate()
+            deadline = time.monotonic() + self.grace_s
+            while alive and not self._hurry and time.monotonic() < deadline:
+                alive[0].process.join(0.05)
+                alive = [w for w in alive if w.process.is_alive()]
+            for worker in alive:
+                worker.process.kill()
+            for worker in alive:
+                worker.process.join(5.0)
+            for worker in self._pool:
+                worker.conn.close()
+                if worker.process.exitcode is not None:
+                    worker.process.close()
+            self._pool.clear()
+
+    def _signals_deferred(self) -> _Deferred:
+        return _Deferred(self)
+
+
+class _Deferred:
+    """While workers are being stopped, a SIGINT or SIGTERM only sets the pool's hurry flag."""
+
+    def __init__(self, pool: InterruptiblePool) -> None:
+        self._pool = pool
+        self._saved: dict[int, Any] = {}
+
+    def _note(self, signal_number: int, frame: FrameType | None) -> None:
+        self._pool._hurry = True
+
+    def __enter__(self) -> None:
+        self._pool._hurry = False
+        if not self._pool._handles_signals:
+            return
+        for number in _STOP_SIGNALS:
+            current = signal.getsignal(number)
+            if current is not signal.SIG_IGN:
+                self._saved[number] = current
+                signal.signal(number, self._note)
+
+    def __exit__(self, *exc_info: object) -> None:
+        for number, previous in self._saved.items():
+            signal.signal(number, signal.SIG_DFL if previous is None else previous)
