@@ -8,6 +8,7 @@ the paper's to keep the runs cheap.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import queue
@@ -17,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pandas as pd
@@ -24,6 +26,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from latsim.atomic import TEMP_PREFIX
+from latsim.errors import Interrupted
 from latsim.sweep import run_sweep
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
@@ -95,8 +98,9 @@ class Sweep:
 
     def finish(self, timeout_s: float) -> int:
         code = self.process.wait(timeout=timeout_s)
-        while (line := self.lines.get(timeout=5.0)) is not None:
-            self.stderr.append(line)
+        with contextlib.suppress(queue.Empty):  # orphaned workers would hold stderr open
+            while (line := self.lines.get(timeout=2.0)) is not None:
+                self.stderr.append(line)
         return code
 
     def workers(self) -> list[int]:
@@ -215,3 +219,46 @@ def test_workers_die_with_a_killed_sweep_and_stop_writing(scenario: Path, tmp_pa
     assert leftovers == []
     assert after == before
     assert 1 <= len(finished_runs(out / "runs")) < TOTAL
+
+
+@pytest.fixture
+def sigterm_raises() -> Iterator[None]:
+    """SIGTERM raises here instead of ending pytest (as it would if the sweep ignored it)."""
+
+    def fail(signal_number: int, frame: object) -> None:
+        raise RuntimeError("SIGTERM reached the test: the sweep did not handle it")
+
+    previous = signal.signal(signal.SIGTERM, fail)
+    yield
+    signal.signal(signal.SIGTERM, previous)
+
+
+def test_a_serial_sweep_stops_in_the_running_run_and_summarises_what_finished(
+    scenario: Path, tmp_path: Path, sigterm_raises: None
+) -> None:
+    out = tmp_path / "sweep"
+    first = out / "runs" / "demo-000000.json"
+    sent: list[float] = []
+
+    def signal_during_the_second_demo() -> None:
+        deadline = time.monotonic() + 120.0
+        while not first.exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.2)
+        sent.append(time.monotonic())
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=signal_during_the_second_demo, daemon=True).start()
+    with pytest.raises(Interrupted) as info:
+        run_sweep(scenario, out, jobs=1)
+    stopped_after = time.monotonic() - sent[0]
+    assert info.value.exit_code == 143
+    assert str(info.value) == (
+        f"interrupted by SIGTERM: 1 of {TOTAL} runs done, summarised in {out / 'summary.csv'}; "
+        "rerun the same command to resume"
+    )
+    assert stopped_after < 3.0  # not at the end of the run, let alone of the sweep
+    assert finished_runs(out / "runs") == ["demo-000000"]
+    assert len(pd.read_csv(out / "summary.csv")) == 1
+    leftovers = [p for p in out.rglob("*") if p.name.startswith(TEMP_PREFIX)]
+    assert leftovers == []
