@@ -17,7 +17,11 @@ The contract:
   ``grace_s``, and the block raises :class:`latsim.errors.Interrupted` with the signal's
   number (exit code 130 / 143). Results handed out before the signal stay handed out, so
   the caller can record what finished; it catches ``Interrupted``, does so, and re-raises.
-  The signal may arrive anywhere in the block, in the pool or in the caller's loop body.
+  The signal may arrive anywhere in the block, in the pool or in the caller's loop body;
+  the pool's handlers also note it, so that a signal whose exception Python swallowed (it
+  does in at-fork hooks, i.e. while a worker starts, and in ``__del__``) still stops the
+  pool within a tenth of a second. SIGINT is handled so only where it would raise
+  ``KeyboardInterrupt`` anyway; an ignored SIGINT or SIGTERM stays ignored.
   A second signal while the workers are being stopped only hurries them to SIGKILL.
   The same holds for ``workers=0``: the signal interrupts the running task itself.
 - **Workers.** A worker ignores SIGINT (a Ctrl-C reaches the whole process group; the
@@ -93,8 +97,7 @@ class WorkerDied(LatsimError, RuntimeError):
             how = f"exit status {exitcode}"
         doing = f"while running {task}" if task is not None else "while idle"
         super().__init__(
-            f"worker process {pid} died ({how}) {doing}; its results were not recorded, "
-            "rerun to run it again"
+            f"worker process {pid} died ({how}) {doing}; rerun the same command to resume"
         )
         self.pid = pid
         self.task = task
@@ -135,10 +138,6 @@ def _signal_of(exc: BaseException | None) -> int | None:
     if isinstance(exc, _SignalReceived):
         return exc.signal_number
     return None
-
-
-def _raise_signal_received(signal_number: int, frame: FrameType | None) -> None:
-    raise _SignalReceived(signal_number)
 
 
 # -- in the worker ---------------------------------------------------------------------------
@@ -254,20 +253,40 @@ class InterruptiblePool:
         )
         self._pool: list[_Worker] = []
         self._entered = False
-        self._previous_sigterm: Any = None
         self._handles_signals = False
+        self._previous: dict[int, Any] = {}  # handlers replaced while the pool runs
+        self._pending: int | None = None  # a stop signal that arrived
         self._hurry = False
 
     # -- lifetime ---------------------------------------------------------------------------
 
     def __enter__(self) -> InterruptiblePool:
         self._entered = True
+        self._pending = None
         self._handles_signals = threading.current_thread() is threading.main_thread()
         if self._handles_signals:
-            self._previous_sigterm = signal.getsignal(signal.SIGTERM)
-            if self._previous_sigterm is not signal.SIG_IGN:
-                signal.signal(signal.SIGTERM, _raise_signal_received)
+            for number in _STOP_SIGNALS:
+                current = signal.getsignal(number)
+                # SIGTERM unless ignored; SIGINT only where it would raise KeyboardInterrupt
+                if current is signal.default_int_handler or (
+                    number == signal.SIGTERM and current is not signal.SIG_IGN
+                ):
+                    self._previous[number] = current
+                    signal.signal(number, self._on_signal)
         return self
+
+    def _on_signal(self, signal_number: int, frame: FrameType | None) -> None:
+        """Note the signal, then raise where the main thread is. Python swallows exceptions
+        raised in some places (at-fork hooks, ``__del__``), so the pool also raises for a
+        noted signal itself, at the next point it checks (a tenth of a second at most)."""
+        self._pending = signal_number
+        if signal_number == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise _SignalReceived(signal_number)
+
+    def _check_signals(self) -> None:
+        if self._pending is not None:
+            raise _SignalReceived(self._pending)
 
     def __exit__(
         self,
@@ -280,6 +299,7 @@ class InterruptiblePool:
         try:
             if exc is None:
                 try:
+                    self._check_signals()
                     self._close()
                 except (KeyboardInterrupt, _SignalReceived) as late:
                     signal_number = _signal_of(late)
@@ -288,9 +308,11 @@ class InterruptiblePool:
                 self._terminate()
             finally:
                 self._entered = False
-                if self._handles_signals:
-                    previous = self._previous_sigterm
-                    signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+                for number, previous in self._previous.items():
+                    signal.signal(number, signal.SIG_DFL if previous is None else previous)
+                self._previous.clear()
+        if signal_number is None and exc is None and self._pending is not None:
+            signal_number = self._pending  # noted while stopping
         if signal_number is not None:
             raise Interrupted(
                 signal_number, f"interrupted by {_signal_name(signal_number)}"
@@ -323,6 +345,7 @@ class InterruptiblePool:
         label = (lambda i: names[i]) if names is not None else (lambda i: f"task {i}")
         if self.workers == 0:
             for index, args in enumerate(tasks):
+                self._check_signals()
                 yield index, function(*args)
             return
         queue = deque(enumerate(tasks))
@@ -345,21 +368,29 @@ class InterruptiblePool:
                 [w.conn for w in busy.values()] + [w.process.sentinel for w in self._pool],
                 timeout=_WAKE_S,
             )
+            self._check_signals()
             for worker in list(self._pool):
-                if worker.task is not None and worker.conn in ready:
-                    try:
-                        index, ok, payload, remote = worker.conn.recv()
-                    except (EOFError, OSError):
-                        raise self._died(worker, label) from None
-                    del busy[index]
-                    worker.task = None
-                    if not ok:
-                        if remote is not None and isinstance(payload, BaseException):
-                            payload.__cause__ = _RemoteTraceback(remote)
-                        raise payload
-                    yield index, payload
-                elif worker.process.sentinel in ready and not worker.conn.poll():
-                    raise self._died(worker, label)
+                died = worker.process.sentinel in ready
+                if worker.task is None:
+                    if died:  # an idle worker has no reason to end
+                        raise self._died(worker, label)
+                    continue
+                if not died and worker.conn not in ready:
+                    continue
+                try:
+                    if not worker.conn.poll():  # ended without a word
+                        raise EOFError
+                    # a complete answer, or EOF if it died while sending one
+                    index, ok, payload, remote = worker.conn.recv()
+                except (EOFError, OSError):
+                    raise self._died(worker, label) from None
+                del busy[index]
+                worker.task = None
+                if not ok:
+                    if remote is not None and isinstance(payload, BaseException):
+                        payload.__cause__ = _RemoteTraceback(remote)
+                    raise payload
+                yield index, payload
 
     def _idle_worker(self) -> _Worker | None:
         for worker in self._pool:

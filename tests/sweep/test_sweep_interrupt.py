@@ -1,9 +1,10 @@
 """`latsim sweep` stopped by SIGINT, SIGTERM or SIGKILL: prompt, clean, resumable, no orphans.
 
 Each sweep runs as a subprocess in a session of its own, so its workers are exactly the
-other processes of that session (found in /proc); the signal is sent once the first demo or
-the first rollout has finished, while the others are running. The camera is smaller than
-the paper's to keep the runs cheap.
+other processes of that session (found in /proc); the signal is sent once the first
+rollout has finished: the third has just started then, so both workers are busy for about
+one run's time. (The demos finish at about the same time; a signal between the two phases
+would find no pool.) The camera is smaller than the paper's to keep the runs cheap.
 """
 
 from __future__ import annotations
@@ -141,23 +142,17 @@ def finished_runs(runs: Path) -> list[str]:
 
 
 @pytest.mark.parametrize(
-    ("signal_number", "to_group", "after", "at_least"),
-    [(signal.SIGINT, True, "demo-", 1), (signal.SIGTERM, False, "rollout-", 3)],
-    ids=["ctrl-c-to-the-process-group-among-demos", "sigterm-to-the-parent-among-rollouts"],
+    ("signal_number", "to_group"),
+    [(signal.SIGINT, True), (signal.SIGTERM, False)],
+    ids=["ctrl-c-to-the-process-group", "sigterm-to-the-parent"],
 )
 def test_a_signal_stops_the_sweep_promptly_and_a_rerun_resumes_it(
-    signal_number: int,
-    to_group: bool,
-    after: str,
-    at_least: int,
-    scenario: Path,
-    uninterrupted: Path,
-    tmp_path: Path,
+    signal_number: int, to_group: bool, scenario: Path, uninterrupted: Path, tmp_path: Path
 ) -> None:
     out = tmp_path / "sweep"
     sweep = Sweep(scenario, out)
     try:
-        sweep.wait_for(after)
+        sweep.wait_for("rollout-")
         assert sweep.workers()
         sent = time.monotonic()
         if to_group:
@@ -186,7 +181,7 @@ def test_a_signal_stops_the_sweep_promptly_and_a_rerun_resumes_it(
     assert said is not None, messages[0]
     reported = int(said.group(1))
     # a run may have finished on disk while the parent was being stopped: it counts next time
-    assert at_least <= reported <= len(finished_runs(out / "runs")) < TOTAL
+    assert 3 <= reported <= len(finished_runs(out / "runs")) < TOTAL
     assert not [p for p in (out / "runs").iterdir() if p.name.startswith(TEMP_PREFIX)]
 
     partial = pd.read_csv(out / "summary.csv")
@@ -202,7 +197,7 @@ def test_workers_die_with_a_killed_sweep_and_stop_writing(scenario: Path, tmp_pa
     out = tmp_path / "sweep"
     sweep = Sweep(scenario, out)
     try:
-        sweep.wait_for("demo-")
+        sweep.wait_for("rollout-")
         workers = sweep.workers()
         assert workers
         sweep.process.kill()
@@ -218,7 +213,7 @@ def test_workers_die_with_a_killed_sweep_and_stop_writing(scenario: Path, tmp_pa
         sweep.kill_leftovers()
     assert leftovers == []
     assert after == before
-    assert 1 <= len(finished_runs(out / "runs")) < TOTAL
+    assert 3 <= len(finished_runs(out / "runs")) < TOTAL
 
 
 @pytest.fixture

@@ -202,6 +202,35 @@ def test_a_signal_stops_the_pool_within_seconds_and_keeps_what_finished(
     assert all(gone(pid) for pid in pids)
 
 
+class SignalOnDeletion:
+    """Raises a signal in ``__del__``, where Python ignores the exception its handler raises
+    (as it does in at-fork hooks: a signal during a worker's start)."""
+
+    def __init__(self, signal_number: int) -> None:
+        self.signal_number = signal_number
+
+    def __del__(self) -> None:
+        signal.raise_signal(self.signal_number)
+
+
+@pytest.mark.wallclock
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+@pytest.mark.parametrize("signal_number", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_whose_exception_python_swallowed_still_stops_the_pool(
+    signal_number: int, sigint_raises: None
+) -> None:
+    def run() -> None:
+        with InterruptiblePool(2) as pool:
+            for _ in pool.imap_unordered(nap, [(0.0, 0), *[(30.0, i) for i in range(1, 4)]]):
+                SignalOnDeletion(signal_number)  # deleted at once
+
+    started = time.monotonic()
+    with pytest.raises(Interrupted) as info:
+        run()
+    assert time.monotonic() - started < 4.0
+    assert info.value.signal_number == signal_number
+
+
 @pytest.mark.wallclock
 @linux_only
 def test_a_signal_while_the_parent_waits_stops_the_running_tasks() -> None:
