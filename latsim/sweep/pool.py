@@ -10,20 +10,21 @@ soon as it is ready::
 
 The contract:
 
-- **Signals.** While the ``with`` block runs, SIGINT (``KeyboardInterrupt``) and SIGTERM
-  (a handler the pool installs on entry and restores on exit, if it is used from the main
-  thread and SIGTERM is not ignored) stop the pool: nothing more is started, the tasks not
-  yet started are dropped, the running workers get SIGTERM, then SIGKILL after
-  ``grace_s``, and the block raises :class:`latsim.errors.Interrupted` with the signal's
-  number (exit code 130 / 143). Results handed out before the signal stay handed out, so
-  the caller can record what finished; it catches ``Interrupted``, does so, and re-raises.
-  The signal may arrive anywhere in the block, in the pool or in the caller's loop body;
-  the pool's handlers also note it, so that a signal whose exception Python swallowed (it
-  does in at-fork hooks, i.e. while a worker starts, and in ``__del__``) still stops the
-  pool within a tenth of a second. SIGINT is handled so only where it would raise
-  ``KeyboardInterrupt`` anyway; an ignored SIGINT or SIGTERM stays ignored.
-  A second signal while the workers are being stopped only hurries them to SIGKILL.
-  The same holds for ``workers=0``: the signal interrupts the running task itself.
+- **Signals.** While the ``with`` block runs, SIGINT and SIGTERM stop the pool: nothing
+  more is started, the tasks not yet started are dropped, the running workers get SIGTERM,
+  then SIGKILL after ``grace_s``, and the block raises :class:`latsim.errors.Interrupted`
+  with the signal's number (exit code 130 / 143). Results handed out before the signal stay
+  handed out, so the caller can record what finished: it catches ``Interrupted``, does so,
+  and re-raises. The pool installs its handlers on entry and restores the previous ones on
+  exit, from the main thread only, for SIGTERM unless it is ignored and for SIGINT only
+  where it would raise ``KeyboardInterrupt`` (an ignored or custom handler is left alone).
+  With workers, a handler only notes the signal; the pool acts on it within a tenth of a
+  second while it waits for results, or when the caller's loop body asks for the next one
+  (so no exception is raised at a random point: Python would swallow and print one raised
+  in an at-fork hook, i.e. while a worker starts). With ``workers=0`` the handler raises,
+  interrupting the running task (a ``KeyboardInterrupt`` or a private ``BaseException``
+  that no ``except Exception`` catches). A second signal while the workers are being
+  stopped only hurries them to SIGKILL.
 - **Workers.** A worker ignores SIGINT (a Ctrl-C reaches the whole process group; the
   parent coordinates, so the workers print no tracebacks of their own). On SIGTERM it
   raises ``SystemExit`` inside the running task, so cleanup handlers run (the atomic
@@ -255,14 +256,17 @@ class InterruptiblePool:
         self._entered = False
         self._handles_signals = False
         self._previous: dict[int, Any] = {}  # handlers replaced while the pool runs
-        self._pending: int | None = None  # a stop signal that arrived
-        self._hurry = False
+        self._pending: int | None = None  # the first stop signal that arrived
+        self._stopping = False  # in __exit__: a signal is noted, not raised
+        self._hurry = False  # a signal arrived while stopping: SIGKILL, no grace
 
     # -- lifetime ---------------------------------------------------------------------------
 
     def __enter__(self) -> InterruptiblePool:
         self._entered = True
         self._pending = None
+        self._stopping = False
+        self._hurry = False
         self._handles_signals = threading.current_thread() is threading.main_thread()
         if self._handles_signals:
             for number in _STOP_SIGNALS:
@@ -276,10 +280,14 @@ class InterruptiblePool:
         return self
 
     def _on_signal(self, signal_number: int, frame: FrameType | None) -> None:
-        """Note the signal, then raise where the main thread is. Python swallows exceptions
-        raised in some places (at-fork hooks, ``__del__``), so the pool also raises for a
-        noted signal itself, at the next point it checks (a tenth of a second at most)."""
-        self._pending = signal_number
+        """Note the signal; raise it only when the tasks run here (see the module doc)."""
+        if self._pending is None:
+            self._pending = signal_number
+        if self._stopping:
+            self._hurry = True
+            return
+        if self.workers > 0:
+            return  # acted on by _check_signals
         if signal_number == signal.SIGINT:
             raise KeyboardInterrupt
         raise _SignalReceived(signal_number)
@@ -294,25 +302,21 @@ class InterruptiblePool:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        # an Interrupted raised in the block (a nested pool) goes on as it is
-        signal_number = None if isinstance(exc, Interrupted) else _signal_of(exc)
+        self._stopping = True  # from here on a signal is only noted and hurries the stop
         try:
-            if exc is None:
-                try:
-                    self._check_signals()
-                    self._close()
-                except (KeyboardInterrupt, _SignalReceived) as late:
-                    signal_number = _signal_of(late)
+            if exc is None and self._pending is None:
+                self._close()
+            self._terminate()
         finally:
-            try:
-                self._terminate()
-            finally:
-                self._entered = False
-                for number, previous in self._previous.items():
-                    signal.signal(number, signal.SIG_DFL if previous is None else previous)
-                self._previous.clear()
-        if signal_number is None and exc is None and self._pending is not None:
-            signal_number = self._pending  # noted while stopping
+            self._entered = False
+            for number, previous in self._previous.items():
+                signal.signal(number, signal.SIG_DFL if previous is None else previous)
+            self._previous.clear()
+        if isinstance(exc, Interrupted):  # from a nested pool: it goes on as it is
+            return
+        signal_number = _signal_of(exc)
+        if exc is None:
+            signal_number = self._pending  # noted, its exception swallowed, or while closing
         if signal_number is not None:
             raise Interrupted(
                 signal_number, f"interrupted by {_signal_name(signal_number)}"
@@ -412,14 +416,15 @@ class InterruptiblePool:
         masked = hasattr(signal, "pthread_sigmask")
         if masked:
             signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+        worker = _Worker(process, parent_conn)
         try:
             process.start()
         finally:
+            if process.pid is not None:  # started: stopped with the others whatever happens
+                self._pool.append(worker)
             if masked:
                 signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
             child_conn.close()
-        worker = _Worker(process, parent_conn)
-        self._pool.append(worker)
         return worker
 
     def _died(self, worker: _Worker, label: Callable[[int], str]) -> WorkerDied:
@@ -437,56 +442,28 @@ class InterruptiblePool:
                     worker.conn.send(None)
         deadline = time.monotonic() + self.grace_s
         for worker in self._pool:
-            worker.process.join(max(0.0, deadline - time.monotonic()))
+            while worker.process.exitcode is None and not self._hurry:
+                if time.monotonic() >= deadline:
+                    return
+                worker.process.join(0.05)
 
     def _terminate(self) -> None:
         """Stop every worker still alive: SIGTERM, then SIGKILL after the grace period.
 
-        Further SIGINT / SIGTERM meanwhile only cut the grace period short."""
-        if not self._pool:
-            return
-        with self._signals_deferred():
-            alive = [w for w in self._pool if w.process.is_alive()]
-            for worker in alive:
-                worker.process.terminate()
-            deadline = time.monotonic() + self.grace_s
-            while alive and not self._hurry and time.monotonic() < deadline:
-                alive[0].process.join(0.05)
-                alive = [w for w in alive if w.process.is_alive()]
-            for worker in alive:
-                worker.process.kill()
-            for worker in alive:
-                worker.process.join(5.0)
-            for worker in self._pool:
-                worker.conn.close()
-                if worker.process.exitcode is not None:
-                    worker.process.close()
-            self._pool.clear()
-
-    def _signals_deferred(self) -> _Deferred:
-        return _Deferred(self)
-
-
-class _Deferred:
-    """While workers are being stopped, a SIGINT or SIGTERM only sets the pool's hurry flag."""
-
-    def __init__(self, pool: InterruptiblePool) -> None:
-        self._pool = pool
-        self._saved: dict[int, Any] = {}
-
-    def _note(self, signal_number: int, frame: FrameType | None) -> None:
-        self._pool._hurry = True
-
-    def __enter__(self) -> None:
-        self._pool._hurry = False
-        if not self._pool._handles_signals:
-            return
-        for number in _STOP_SIGNALS:
-            current = signal.getsignal(number)
-            if current is not signal.SIG_IGN:
-                self._saved[number] = current
-                signal.signal(number, self._note)
-
-    def __exit__(self, *exc_info: object) -> None:
-        for number, previous in self._saved.items():
-            signal.signal(number, signal.SIG_DFL if previous is None else previous)
+        A signal meanwhile only cuts the grace period short (see :meth:`_on_signal`)."""
+        alive = [w for w in self._pool if w.process.is_alive()]
+        for worker in alive:
+            worker.process.terminate()
+        deadline = time.monotonic() + self.grace_s
+        while alive and not self._hurry and time.monotonic() < deadline:
+            alive[0].process.join(0.05)
+            alive = [w for w in alive if w.process.is_alive()]
+        for worker in alive:
+            worker.process.kill()
+        for worker in alive:
+            worker.process.join(5.0)
+        for worker in self._pool:
+            worker.conn.close()
+            if worker.process.exitcode is not None:
+                worker.process.close()
+        self._pool.clear()

@@ -188,8 +188,7 @@ def test_a_signal_stops_the_pool_within_seconds_and_keeps_what_finished(
                 delivered.append(index)
                 wait_until(lambda: len(pool.pids) == 2, 5.0)
                 pids[:] = pool.pids
-                os.kill(os.getpid(), signal_number)
-                time.sleep(5)  # the signal interrupts this too
+                os.kill(os.getpid(), signal_number)  # acted on when the loop asks for more
 
     started = time.monotonic()
     with pytest.raises(Interrupted) as info:
@@ -203,8 +202,8 @@ def test_a_signal_stops_the_pool_within_seconds_and_keeps_what_finished(
 
 
 class SignalOnDeletion:
-    """Raises a signal in ``__del__``, where Python ignores the exception its handler raises
-    (as it does in at-fork hooks: a signal during a worker's start)."""
+    """Raises a signal in ``__del__``, where Python would ignore an exception raised by the
+    handler (as it does in at-fork hooks: a signal while a worker starts)."""
 
     def __init__(self, signal_number: int) -> None:
         self.signal_number = signal_number
@@ -216,11 +215,12 @@ class SignalOnDeletion:
 @pytest.mark.wallclock
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 @pytest.mark.parametrize("signal_number", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("workers", [0, 2])
 def test_a_signal_whose_exception_python_swallowed_still_stops_the_pool(
-    signal_number: int, sigint_raises: None
+    workers: int, signal_number: int, sigint_raises: None
 ) -> None:
     def run() -> None:
-        with InterruptiblePool(2) as pool:
+        with InterruptiblePool(workers) as pool:
             for _ in pool.imap_unordered(nap, [(0.0, 0), *[(30.0, i) for i in range(1, 4)]]):
                 SignalOnDeletion(signal_number)  # deleted at once
 
