@@ -4,7 +4,8 @@ Each sweep runs as a subprocess in a session of its own, so its workers are exac
 other processes of that session (found in /proc); the signal is sent once the first
 rollout has finished: the third has just started then, so both workers are busy for about
 one run's time. (The demos finish at about the same time; a signal between the two phases
-would find no pool.) The camera is smaller than the paper's to keep the runs cheap.
+would find no pool.) To keep the tests cheap, each sweep starts from the demos and the
+policy of an uninterrupted one (the resume path), and the camera is smaller than the paper's.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import json
 import os
 import queue
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -64,6 +66,15 @@ def uninterrupted(scenario: Path, tmp_path_factory: pytest.TempPathFactory) -> P
     out = tmp_path_factory.mktemp("whole")
     run_sweep(scenario, out, jobs=2)
     return out / "summary.csv"
+
+
+def with_the_demos_of(uninterrupted: Path, out: Path) -> Path:
+    """A sweep directory holding the demos and the policy of *uninterrupted*'s sweep."""
+    shutil.copytree(uninterrupted.parent / "cache", out / "cache")
+    (out / "runs").mkdir()
+    for run in (uninterrupted.parent / "runs").glob("demo-*"):
+        shutil.copy2(run, out / "runs" / run.name)
+    return out
 
 
 class Sweep:
@@ -149,7 +160,7 @@ def finished_runs(runs: Path) -> list[str]:
 def test_a_signal_stops_the_sweep_promptly_and_a_rerun_resumes_it(
     signal_number: int, to_group: bool, scenario: Path, uninterrupted: Path, tmp_path: Path
 ) -> None:
-    out = tmp_path / "sweep"
+    out = with_the_demos_of(uninterrupted, tmp_path / "sweep")
     sweep = Sweep(scenario, out)
     try:
         sweep.wait_for("rollout-")
@@ -193,8 +204,10 @@ def test_a_signal_stops_the_sweep_promptly_and_a_rerun_resumes_it(
     assert (out / "summary.csv").read_bytes() == uninterrupted.read_bytes()
 
 
-def test_workers_die_with_a_killed_sweep_and_stop_writing(scenario: Path, tmp_path: Path) -> None:
-    out = tmp_path / "sweep"
+def test_workers_die_with_a_killed_sweep_and_stop_writing(
+    scenario: Path, uninterrupted: Path, tmp_path: Path
+) -> None:
+    out = with_the_demos_of(uninterrupted, tmp_path / "sweep")
     sweep = Sweep(scenario, out)
     try:
         sweep.wait_for("rollout-")
