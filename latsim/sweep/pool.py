@@ -67,7 +67,7 @@ from typing import Any, TypeVar
 
 from latsim.errors import Interrupted, LatsimError
 
-__all__ = ["InterruptiblePool", "WorkerDied"]
+__all__ = ["InterruptiblePool", "WorkerDied", "guard_parent"]
 
 R = TypeVar("R")
 
