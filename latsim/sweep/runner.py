@@ -35,10 +35,10 @@ from __future__ import annotations
 
 import hashlib
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterable, Mapping
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -47,7 +47,7 @@ import pandas as pd
 
 from latsim.atomic import write_bytes_atomic, write_json_atomic
 from latsim.data import create_dataset, list_episodes, refresh_dataset_summary, write_episode
-from latsim.errors import ConfigError, DataError
+from latsim.errors import ConfigError, DataError, Interrupted
 from latsim.fitting import fit_knn_policy
 from latsim.metrics import METRIC_COLUMNS, SUMMARY_COLUMNS, metrics_from_trace, metrics_row
 from latsim.policy import KNNPolicy
@@ -64,6 +64,7 @@ from latsim.sweep.plan import (
     policy_key,
     rollout_specs,
 )
+from latsim.sweep.pool import InterruptiblePool
 from latsim.sweep.results import (
     RUN_KEY,
     RunState,
@@ -252,8 +253,10 @@ def _execute_all(
     progress: Progress | None,
     done_before: int,
     total: int,
+    rows: list[dict[str, Any]],
 ) -> list[dict[str, Any]]:
-    rows: list[dict[str, Any]] = []
+    """Run every spec not yet done; append each finished row to *rows* as it comes (so a
+    caller interrupted mid-way still holds every finished row) and return *rows*."""
     count = done_before
     done, todo = _partition(specs, paths, keys, notify)
     for spec, row in done.items():
@@ -262,27 +265,15 @@ def _execute_all(
         if progress is not None:
             progress(count, total, spec, None)
     args = (inputs,)
-    if jobs <= 1 or len(todo) <= 1:
-        for spec in todo:
-            row = execute_run(spec, *args)
+    workers = 0 if jobs <= 1 or len(todo) <= 1 else jobs  # 0: in this process
+    with InterruptiblePool(workers) as pool:
+        for index, row in pool.imap_unordered(
+            execute_run, [(spec, *args) for spec in todo], names=[s.run_id for s in todo]
+        ):
             rows.append(row)
             count += 1
             if progress is not None:
-                progress(count, total, spec, row)
-        return rows
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        pending: dict[Future[dict[str, Any]], RunSpec] = {
-            pool.submit(execute_run, spec, *args): spec for spec in todo
-        }
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                spec = pending.pop(future)
-                row = future.result()
-                rows.append(row)
-                count += 1
-                if progress is not None:
-                    progress(count, total, spec, row)
+                progress(count, total, todo[index], row)
     return rows
 
 
@@ -310,6 +301,55 @@ def _fitted_policy(scenario: Scenario, paths: SweepPaths, notify: Notify) -> str
     if refit or not paths.policy.exists():
         fit_knn_policy(paths.demos, paths.policy, k=scenario.policy.k, overwrite=refit)
     return policy_sha256(paths.policy)
+
+
+def _write_summary(
+    paths: SweepPaths,
+    scenario: Scenario,
+    rows: list[dict[str, Any]],
+    policy_digest: str | None,
+    *,
+    complete: bool,
+) -> pd.DataFrame:
+    """Write ``summary.csv`` of *rows*, then ``summary.json`` recording what produced it."""
+    summary = summary_frame(rows)
+    csv = summary.to_csv(index=False).encode()
+    write_bytes_atomic(paths.summary, csv)
+    write_json_atomic(
+        paths.summary_provenance,
+        {
+            "scenario": scenario.name,
+            "scenario_sha256": scenario.digest(),
+            "code_version": code_version(),
+            "demos_key": demos_key(scenario),
+            "policy_key": policy_key(scenario),
+            "policy_sha256": policy_digest,
+            "complete": complete,
+            "run_count": len(summary),
+            "run_keys": {row["run_id"]: row[RUN_KEY] for row in rows},
+            "summary_sha256": hashlib.sha256(csv).hexdigest(),
+        },
+    )
+    return summary
+
+
+def _interrupted(
+    paths: SweepPaths,
+    scenario: Scenario,
+    rows: list[dict[str, Any]],
+    policy_digest: str | None,
+    total: int,
+    exc: Interrupted,
+) -> Interrupted:
+    """Write the summary of the runs that finished; the error saying how to resume."""
+    where = ""
+    if rows:
+        _write_summary(paths, scenario, rows, policy_digest, complete=False)
+        where = f", summarised in {paths.summary}"
+    return Interrupted(
+        exc.signal_number,
+        f"{exc}: {len(rows)} of {total} runs done{where}; rerun the same command to resume",
+    )
 
 
 def run_sweep(
@@ -350,43 +390,34 @@ def run_sweep(
         exist_ok=True,
     )
     inputs = RunInputs(str(scenario_file), scenario.digest(), str(paths.runs), str(paths.demos))
-    demo_keys = {spec: run_provenance(scenario, spec, None)[RUN_KEY] for spec in demos}
-    demo_rows = _execute_all(demos, inputs, paths, demo_keys, say, workers, progress, 0, total)
-    _check_keys(demo_rows, demo_keys, paths)
-    if len(list_episodes(paths.demos)) != len(demos):
-        raise DataError(
-            f"{paths.demos}: expected {len(demos)} demo episodes, found "
-            f"{len(list_episodes(paths.demos))}; delete the cache directory to re-record"
+    rows: list[dict[str, Any]] = []
+    policy_digest: str | None = None
+    try:
+        demo_keys = {spec: run_provenance(scenario, spec, None)[RUN_KEY] for spec in demos}
+        _execute_all(demos, inputs, paths, demo_keys, say, workers, progress, 0, total, rows)
+        _check_keys(rows, demo_keys, paths)
+        if len(list_episodes(paths.demos)) != len(demos):
+            raise DataError(
+                f"{paths.demos}: expected {len(demos)} demo episodes, found "
+                f"{len(list_episodes(paths.demos))}; delete the cache directory to re-record"
+            )
+        refresh_dataset_summary(paths.demos)
+        policy_digest = _fitted_policy(scenario, paths, say)
+        inputs = replace(inputs, policy_dir=str(paths.policy), policy_sha256=policy_digest)
+        rollout_keys = {
+            spec: run_provenance(scenario, spec, policy_digest)[RUN_KEY] for spec in rollouts
+        }
+        rollout_rows = _execute_all(
+            rollouts, inputs, paths, rollout_keys, say, workers, progress, len(demos), total, []
         )
-    refresh_dataset_summary(paths.demos)
-    policy_digest = _fitted_policy(scenario, paths, say)
-    inputs = replace(inputs, policy_dir=str(paths.policy), policy_sha256=policy_digest)
-    rollout_keys = {
-        spec: run_provenance(scenario, spec, policy_digest)[RUN_KEY] for spec in rollouts
-    }
-    rollout_rows = _execute_all(
-        rollouts, inputs, paths, rollout_keys, say, workers, progress, len(demos), total
-    )
-    _check_keys(rollout_rows, rollout_keys, paths)
-    summary = summary_frame(demo_rows + rollout_rows)
-    csv = summary.to_csv(index=False).encode()
-    write_bytes_atomic(paths.summary, csv)
-    run_keys = {spec.run_id: key for spec, key in [*demo_keys.items(), *rollout_keys.items()]}
-    write_json_atomic(
-        paths.summary_provenance,
-        {
-            "scenario": scenario.name,
-            "scenario_sha256": scenario.digest(),
-            "code_version": code_version(),
-            "demos_key": demos_key(scenario),
-            "policy_key": policy_key(scenario),
-            "policy_sha256": policy_digest,
-            "run_count": len(summary),
-            "run_keys": run_keys,
-            "summary_sha256": hashlib.sha256(csv).hexdigest(),
-        },
-    )
-    return summary
+        rows.extend(rollout_rows)
+        _check_keys(rollout_rows, rollout_keys, paths)
+    except KeyboardInterrupt:  # SIGINT outside a pool (while the policy is fitted)
+        stop = Interrupted(signal.SIGINT, "interrupted by SIGINT")
+        raise _interrupted(paths, scenario, rows, policy_digest, total, stop) from None
+    except Interrupted as exc:
+        raise _interrupted(paths, scenario, rows, policy_digest, total, exc) from None
+    return _write_summary(paths, scenario, rows, policy_digest, complete=True)
 
 
 def summary_frame(rows: Iterable[dict[str, Any]]) -> pd.DataFrame:
