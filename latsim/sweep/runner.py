@@ -407,11 +407,11 @@ def run_sweep(
         rollout_keys = {
             spec: run_provenance(scenario, spec, policy_digest)[RUN_KEY] for spec in rollouts
         }
-        rollout_rows = _execute_all(
-            rollouts, inputs, paths, rollout_keys, say, workers, progress, len(demos), total, []
+        first_rollout = len(rows)
+        _execute_all(
+            rollouts, inputs, paths, rollout_keys, say, workers, progress, len(demos), total, rows
         )
-        rows.extend(rollout_rows)
-        _check_keys(rollout_rows, rollout_keys, paths)
+        _check_keys(rows[first_rollout:], rollout_keys, paths)
     except KeyboardInterrupt:  # SIGINT outside a pool (while the policy is fitted)
         stop = Interrupted(signal.SIGINT, "interrupted by SIGINT")
         raise _interrupted(paths, scenario, rows, policy_digest, total, stop) from None

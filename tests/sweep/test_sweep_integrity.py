@@ -284,3 +284,35 @@ def test_a_metric_that_is_not_a_number_is_recorded_as_null_and_reused(
     pd.testing.assert_frame_equal(again.sweep(finished.scenario, root), summary)
     assert (again.ran, again.messages) == ([], [])
     assert (root / "summary.csv").read_bytes() == csv
+
+
+@pytest.mark.parametrize("stop", [KeyboardInterrupt, "sigterm"], ids=["sigint", "sigterm"])
+def test_a_stop_while_the_policy_is_fitted_summarises_the_demos(
+    stop: Any, finished: Finished, replay: Replay, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import signal
+
+    from latsim.errors import Interrupted
+
+    out = finished.copy(tmp_path / "sweep")
+    for old in (out / "summary.csv", out / "summary.json"):
+        old.unlink()
+
+    def fit_interrupted(*args: Any, **kwargs: Any) -> str:
+        if stop == "sigterm":
+            raise Interrupted(signal.SIGTERM, "interrupted by SIGTERM")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("latsim.sweep.runner._fitted_policy", fit_interrupted)
+    with pytest.raises(Interrupted) as raised:
+        run_sweep(finished.scenario, out, jobs=1, notify=lambda message: None)
+    expected = signal.SIGTERM if stop == "sigterm" else signal.SIGINT
+    assert raised.value.exit_code == 128 + expected
+    assert "1 of 2 runs done" in str(raised.value)
+    summary = pd.read_csv(out / "summary.csv")
+    assert summary["kind"].tolist() == ["demo"]
+    record = json.loads((out / "summary.json").read_text())
+    assert record["complete"] is False
+    assert list(record["run_keys"]) == ["demo-000000"]
+    written = (out / "summary.csv").read_bytes()
+    assert record["summary_sha256"] == hashlib.sha256(written).hexdigest()
