@@ -50,6 +50,19 @@ def _integer(minimum: int) -> Callable[[str], int]:
     return parse
 
 
+def _period_s(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got {text!r}")
+    return value
+
+
+_period_s.__name__ = "period > 0 s"
+
+
 def _latency_ms(text: str) -> float:
     from latsim.sim.scenario import MAX_LATENCY_MS
 
@@ -67,6 +80,8 @@ def _latency_ms(text: str) -> float:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand."""
+    from latsim.execution import STRATEGIES
+
     parser = _Parser(
         prog="latsim",
         description=(
@@ -81,8 +96,10 @@ def build_parser() -> argparse.ArgumentParser:
         "fit",
         help="fit the k-NN policy on a demonstration dataset",
         description=(
-            "Synchronise the demos to the 10 Hz grid, remove idle segments, compute "
-            "16-step relative actions and fit the paper's k-NN policy (To 1, Tp 16, k 5)."
+            "Synchronise the demos to the --dt grid, remove idle segments, compute "
+            "--horizon-step relative actions and fit the paper's k-NN policy (To 1; "
+            "paper: 10 Hz grid, Tp 16, k 5). A sweep takes these from the scenario's "
+            "[policy] section."
         ),
     )
     fit.add_argument("demos_dir", type=Path, metavar="DEMOS_DIR", help="dataset directory")
@@ -94,6 +111,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="directory to write the policy to",
     )
     fit.add_argument("-k", type=_integer(1), default=5, help="neighbours averaged (default 5)")
+    fit.add_argument(
+        "--horizon",
+        type=_integer(1),
+        default=None,
+        help="actions per chunk, Tp, >= 1 (default 16, the paper's; as policy.horizon)",
+    )
+    fit.add_argument(
+        "--dt",
+        type=_period_s,
+        default=None,
+        help="grid period in s, > 0 (default 0.1, the paper's 10 Hz; as policy.dt_s)",
+    )
     fit.add_argument("--overwrite", action="store_true", help="replace an existing POLICY_DIR")
     fit.add_argument(
         "--allow-mismatch",
@@ -120,7 +149,12 @@ def build_parser() -> argparse.ArgumentParser:
         "trace (every stream, timestamped) as a Parquet file.",
     )
     rollout.add_argument("scenario", type=Path, metavar="SCENARIO", help="scenario TOML file")
-    rollout.add_argument("--strategy", required=True, choices=sorted(STRATEGY_NAMES))
+    rollout.add_argument(
+        "--strategy",
+        required=True,
+        choices=list(STRATEGIES),
+        help="; ".join(f"{name}: {spec.summary}" for name, spec in STRATEGIES.items()),
+    )
     rollout.add_argument(
         "--latency-ms",
         type=_latency_ms,
@@ -256,9 +290,6 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
-STRATEGY_NAMES = ("be", "nae", "lae", "nae-paced")
-
-
 def _demos(args: argparse.Namespace) -> int:
     import time
 
@@ -345,6 +376,7 @@ def _rollout(args: argparse.Namespace) -> int:
 
 
 def _fit(args: argparse.Namespace) -> int:
+    from latsim.data import DemoProcessing
     from latsim.fitting import fit_knn_policy
 
     if not args.demos_dir.is_dir():
@@ -352,11 +384,14 @@ def _fit(args: argparse.Namespace) -> int:
     if args.out.exists() and not args.overwrite:
         raise ConfigError(f"--out {args.out}: already exists; pass --overwrite to replace it")
     check_output_dir(args.out, "--out")
+    given = {"horizon": args.horizon, "dt": args.dt}
+    processing = DemoProcessing(**{name: v for name, v in given.items() if v is not None})
     print(f"latsim fit: processing demos in {args.demos_dir} ...", file=sys.stderr)
     summary = fit_knn_policy(
         args.demos_dir,
         args.out,
         k=args.k,
+        processing=processing,
         overwrite=args.overwrite,
         allow_mismatch=args.allow_mismatch,
     )

@@ -145,8 +145,9 @@ def _scalar(value: object, vtype: ValueType, spec: ParamSpec) -> object:
             raise ValueError(
                 f"expected a finite float{' in ' + spec.unit if spec.unit else ''}, got {value!r}"
             )
-    if spec.choices is not None:
-        _check_choice(value, spec.choices)
+    allowed = spec.allowed_choices()
+    if allowed is not None:
+        _check_choice(value, allowed)
     checks = {">=": float.__ge__, ">": float.__gt__, "<=": float.__le__, "<": float.__lt__}
     for op, bound in spec.bounds():
         if not checks[op](float(value), float(bound)):  # type: ignore[arg-type]

@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -58,7 +59,9 @@ class ParamSpec:
     :param maximum: inclusive upper bound.
     :param exclusive_minimum: strict lower bound.
     :param exclusive_maximum: strict upper bound.
-    :param choices: the only values allowed (for ``int``, ``float``, ``str``).
+    :param choices: the only values allowed (for ``int``, ``float``, ``str``), or a
+        callable returning them when a value is checked (a registry that may grow after
+        the schema is declared, e.g. ``latsim.execution.strategy_names``).
     :param length: exact number of elements of an array.
     :param min_length: least number of elements of an array.
     :param finite: reject ``nan`` and ``inf`` for floats (TOML can spell both).
@@ -71,12 +74,20 @@ class ParamSpec:
     maximum: float | None = None
     exclusive_minimum: float | None = None
     exclusive_maximum: float | None = None
-    choices: tuple[object, ...] | None = None
+    choices: tuple[object, ...] | Callable[[], Sequence[object]] | None = None
     length: int | None = None
     min_length: int | None = None
     finite: bool = True
     doc: str = ""
     source: str = ""
+
+    def allowed_choices(self) -> tuple[object, ...] | None:
+        """The values :attr:`choices` allows now (a callable is called), or ``None``."""
+        if self.choices is None:
+            return None
+        if callable(self.choices):
+            return tuple(self.choices())
+        return self.choices
 
     def bounds(self) -> tuple[tuple[str, float], ...]:
         """The declared bounds as ``(operator, value)`` pairs, e.g. ``((">=", 0.0),)``."""
@@ -126,7 +137,7 @@ def param(default: Any = dataclasses.MISSING, **constraints: Any) -> Any:
     :returns: a :func:`dataclasses.field` carrying the spec in its metadata.
     """
     spec = ParamSpec(**constraints)
-    if spec.choices is not None:
+    if spec.choices is not None and not callable(spec.choices):
         spec = dataclasses.replace(spec, choices=tuple(spec.choices))
     metadata = {METADATA_KEY: spec}
     if isinstance(default, list):
@@ -286,7 +297,7 @@ def _rows(cls: type, prefix: str, instance: object) -> list[list[str]]:
             continue
         choices = f.type.choices or (element.choices if element is not None else ())
         allowed = [range_text(f.spec)]
-        allowed.append(", ".join(toml_literal(c) for c in (f.spec.choices or choices)))
+        allowed.append(", ".join(toml_literal(c) for c in (f.spec.allowed_choices() or choices)))
         if f.spec.min_length is not None:
             allowed.append(f"length >= {f.spec.min_length}")
         type_text = type_name(f.type) + (" (optional)" if f.optional else "")

@@ -2,7 +2,9 @@
 
 All executors share one interface (:class:`Executor`) and one buffer with linear
 interpolation; they differ in how they stamp points, where they sample and when they ask
-for inference. Strategy names: ``be``, ``nae``, ``lae``, ``nae-paced``.
+for inference. Each executor class registers its strategy (name, label, colour, order,
+scenario settings) with :func:`register_strategy`; :data:`STRATEGIES` is the one list
+every other part of latsim reads: ``be``, ``nae``, ``lae``, ``nae-paced``.
 """
 
 from __future__ import annotations
@@ -12,17 +14,16 @@ from typing import Any
 from latsim.errors import ConfigError
 from latsim.execution.base import Executor, ExecutorBase, TargetProjection
 from latsim.execution.blocking import BlockingExecutor
-from latsim.execution.command import Command, Workspace
+from latsim.execution.command import Command, CommandReason, Workspace
 from latsim.execution.latency_aware import LatencyAwareExecutor
 from latsim.execution.naive_async import NaiveAsyncExecutor, PacedNaiveAsyncExecutor
-
-STRATEGIES: dict[str, type[ExecutorBase]] = {
-    BlockingExecutor.strategy: BlockingExecutor,
-    NaiveAsyncExecutor.strategy: NaiveAsyncExecutor,
-    LatencyAwareExecutor.strategy: LatencyAwareExecutor,
-    PacedNaiveAsyncExecutor.strategy: PacedNaiveAsyncExecutor,
-}
-"""Strategy name -> executor class."""
+from latsim.execution.registry import (
+    STRATEGIES,
+    StrategySpec,
+    register_strategy,
+    strategy_names,
+    strategy_spec,
+)
 
 
 def make_executor(strategy: str, **params: Any) -> ExecutorBase:
@@ -31,11 +32,7 @@ def make_executor(strategy: str, **params: Any) -> ExecutorBase:
     ``be`` takes ``n_exec``; ``lae`` requires ``execution_latency``; all take ``workspace``
     and ``project``.
     """
-    try:
-        cls = STRATEGIES[strategy]
-    except KeyError:
-        allowed = ", ".join(sorted(STRATEGIES))
-        raise ConfigError(f"unknown strategy {strategy!r}; allowed: {allowed}") from None
+    cls = strategy_spec(strategy).executor
     try:
         return cls(**params)
     except TypeError as exc:
@@ -46,12 +43,17 @@ __all__ = [
     "STRATEGIES",
     "BlockingExecutor",
     "Command",
+    "CommandReason",
     "Executor",
     "ExecutorBase",
     "LatencyAwareExecutor",
     "NaiveAsyncExecutor",
     "PacedNaiveAsyncExecutor",
+    "StrategySpec",
     "TargetProjection",
     "Workspace",
     "make_executor",
+    "register_strategy",
+    "strategy_names",
+    "strategy_spec",
 ]

@@ -22,7 +22,8 @@ from typing import Protocol, runtime_checkable
 
 from latsim.chunk import ActionChunk, FloatArray
 from latsim.errors import InvalidChunkError, TimeWentBackwards
-from latsim.execution.command import Command, Workspace
+from latsim.execution.buffer import PointBuffer
+from latsim.execution.command import Command, CommandReason, Workspace
 
 TargetProjection = Callable[[FloatArray], FloatArray]
 """Maps an interpolated target back onto the valid pose set (e.g. Gram-Schmidt on 6D rotation)."""
@@ -30,9 +31,31 @@ TargetProjection = Callable[[FloatArray], FloatArray]
 
 @runtime_checkable
 class Executor(Protocol):
-    """What the SimPy model, the real-time runner and the tests drive identically."""
+    """What the SimPy model, the real-time runner and the tests drive identically.
 
-    strategy: str
+    Everything a driver may use is here, so a driver types against this protocol, not
+    against :class:`ExecutorBase`.
+    """
+
+    @property
+    def strategy(self) -> str:
+        """The registered strategy name (``"be"``, ``"lae"``, ...)."""
+        ...
+
+    @property
+    def inference_in_flight(self) -> bool:
+        """Whether an inference this executor asked for has not yet delivered (or failed)."""
+        ...
+
+    @property
+    def previous_target(self) -> FloatArray | None:
+        """The last target issued (read-only), or ``None`` before the first one."""
+        ...
+
+    @property
+    def chunks_accepted(self) -> int:
+        """How many chunks :meth:`on_chunk` has accepted."""
+        ...
 
     def wants_inference(self, now: float) -> bool:
         """Ask whether to start an inference now; ``True`` means the caller starts one."""
@@ -54,7 +77,8 @@ class Executor(Protocol):
 class ExecutorBase(ABC):
     """Time checks, in-flight tracking, chunk validation and target finishing.
 
-    Subclasses implement :meth:`_ready`, :meth:`_accept` and :meth:`_next`.
+    Subclasses implement :meth:`_ready`, :meth:`_accept` and :meth:`_next`; they keep the
+    accepted chunk's points in ``self._buffer`` (a :class:`PointBuffer`).
 
     :param workspace: box the position part of every target is clipped into.
     :param project: applied to every sampled target before clipping (e.g. re-orthonormalise
@@ -74,6 +98,7 @@ class ExecutorBase(ABC):
         self._in_flight = False
         self._dim: int | None = None
         self._previous: FloatArray | None = None
+        self._buffer: PointBuffer | None = None
         self.chunks_accepted = 0
 
     # -- the interface -----------------------------------------------------------------
@@ -137,7 +162,7 @@ class ExecutorBase(ABC):
             target = self._project(target)
         values = target.tolist()
         if not all(map(math.isfinite, values)):
-            return Command(self._previous, True, "non-finite-target", now)
+            return Command(self._previous, True, CommandReason.NON_FINITE_TARGET, now)
         workspace = self._workspace
         clipped = workspace is not None and not workspace.contains(values)
         if clipped and workspace is not None:
@@ -158,7 +183,7 @@ class ExecutorBase(ABC):
         """Install a validated chunk that arrived at *now*."""
 
     @abstractmethod
-    def _next(self, now: float) -> tuple[FloatArray | None, str, float | None]:
+    def _next(self, now: float) -> tuple[FloatArray | None, CommandReason, float | None]:
         """The new target for *now* with its reason and sample time, or ``(None, reason, None)``
         to hold the previous one."""
 

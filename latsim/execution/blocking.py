@@ -15,7 +15,8 @@ from latsim.chunk import ActionChunk, FloatArray
 from latsim.errors import ConfigError
 from latsim.execution.base import ExecutorBase, TargetProjection
 from latsim.execution.buffer import TIME_TOLERANCE, PointBuffer, stamped
-from latsim.execution.command import Workspace
+from latsim.execution.command import CommandReason, Workspace
+from latsim.execution.registry import register_strategy
 
 
 class _ArrivalStampedExecutor(ExecutorBase):
@@ -25,7 +26,6 @@ class _ArrivalStampedExecutor(ExecutorBase):
         self, workspace: Workspace | None = None, project: TargetProjection | None = None
     ) -> None:
         super().__init__(workspace, project)
-        self._buffer: PointBuffer | None = None
         self._end_issued = False
 
     def _stamp(self, chunk: ActionChunk, now: float, count: int) -> None:
@@ -33,18 +33,26 @@ class _ArrivalStampedExecutor(ExecutorBase):
         self._buffer = PointBuffer(times, chunk.targets[:count], chunk.t_obs, chunk.anchor)
         self._end_issued = False
 
-    def _sample_now(self, now: float) -> tuple[FloatArray | None, str, float | None]:
+    def _sample_now(self, now: float) -> tuple[FloatArray | None, CommandReason, float | None]:
         buffer = self._buffer
         if buffer is None:
-            return None, "no-chunk", None
+            return None, CommandReason.NO_CHUNK, None
         if now >= buffer.last_time - TIME_TOLERANCE:
             if self._end_issued:
-                return None, "buffer-end", None
+                return None, CommandReason.BUFFER_END, None
             self._end_issued = True
         target, _ = buffer.sample(now)
-        return target, "new", now
+        return target, CommandReason.NEW, now
 
 
+@register_strategy(
+    label="BE",
+    colour="#1f77b4",
+    order=10,
+    paper=True,
+    settings={"n_exec": "n_exec"},
+    summary="blocking: n_exec actions per chunk at the policy rate, then wait for inference",
+)
 @final
 class BlockingExecutor(_ArrivalStampedExecutor):
     """BE: executes ``n_exec`` actions of each chunk at the policy rate, then waits.
@@ -79,7 +87,7 @@ class BlockingExecutor(_ArrivalStampedExecutor):
         self._stamp(chunk, now, count)
         self._next_request = now + count * chunk.dt
 
-    def _next(self, now: float) -> tuple[FloatArray | None, str, float | None]:
+    def _next(self, now: float) -> tuple[FloatArray | None, CommandReason, float | None]:
         if self._in_flight:
-            return None, "inference-in-flight", None
+            return None, CommandReason.INFERENCE_IN_FLIGHT, None
         return self._sample_now(now)

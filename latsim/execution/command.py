@@ -1,13 +1,37 @@
-"""Values an executor hands to a controller driver: :class:`Command` and :class:`Workspace`."""
+"""Values an executor hands to a controller driver: :class:`Command`, :class:`CommandReason`
+and :class:`Workspace`."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum, unique
 
 import numpy as np
 
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError
+
+
+@unique
+class CommandReason(StrEnum):
+    """Why a command is what it is; the value is the tag written to the trace's ``reason``.
+
+    A ``str`` enum: a member equals, hashes and serialises as its value, so traces keep
+    plain strings.
+    """
+
+    NEW = "new"
+    """A new target sampled from the buffer."""
+    NO_CHUNK = "no-chunk"
+    """Hold: no chunk has been accepted yet."""
+    INFERENCE_IN_FLIGHT = "inference-in-flight"
+    """Hold: BE waits for the inference it asked for."""
+    BUFFER_END = "buffer-end"
+    """Hold: the newest chunk's points are used up."""
+    STALE_BUFFER = "stale-buffer"
+    """Hold: LAE has no point at or after ``now + delta``."""
+    NON_FINITE_TARGET = "non-finite-target"
+    """Hold: the projected target was not finite."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -17,8 +41,7 @@ class Command:
     :param target: absolute target pose, shape ``(d,)``; ``None`` only before the executor
         has had a usable chunk. The array is read-only.
     :param hold: true when the executor had nothing new and repeats the previous target.
-    :param reason: short tag: ``"new"``, ``"no-chunk"``, ``"inference-in-flight"``,
-        ``"buffer-end"``, ``"stale-buffer"`` or ``"non-finite-target"``.
+    :param reason: why: :attr:`CommandReason.NEW` for a new target, else why it holds.
     :param issued_at: the ``now`` this command was computed for (s).
     :param sampled_at: the time at which the action buffer was sampled (s): ``now`` for
         BE and paced NAE, ``now + delta`` for LAE, ``None`` for NAE and for holds.
@@ -27,7 +50,7 @@ class Command:
 
     target: FloatArray | None
     hold: bool
-    reason: str
+    reason: CommandReason
     issued_at: float
     sampled_at: float | None = None
     clipped: bool = False

@@ -17,9 +17,18 @@ from latsim.chunk import ActionChunk, FloatArray
 from latsim.errors import ConfigError
 from latsim.execution.base import ExecutorBase, TargetProjection
 from latsim.execution.buffer import TIME_TOLERANCE, PointBuffer
-from latsim.execution.command import Workspace
+from latsim.execution.command import CommandReason, Workspace
+from latsim.execution.registry import register_strategy
 
 
+@register_strategy(
+    label="LAE",
+    colour="#2ca02c",
+    order=30,
+    paper=True,
+    settings={"execution_latency": "execution_latency_s"},
+    summary="latency-aware: points stamped t_obs + i*dt, sampled at now + delta",
+)
 @final
 class LatencyAwareExecutor(ExecutorBase):
     """LAE: time-stamped chunks sampled ``execution_latency`` seconds ahead of now.
@@ -44,7 +53,6 @@ class LatencyAwareExecutor(ExecutorBase):
             )
         super().__init__(workspace, project)
         self.execution_latency = delta
-        self._buffer: PointBuffer | None = None
         self._start = 0
 
     @property
@@ -59,14 +67,14 @@ class LatencyAwareExecutor(ExecutorBase):
         self._buffer = PointBuffer(chunk.intended_times(), chunk.targets, chunk.t_obs, chunk.anchor)
         self._start = 0
 
-    def _next(self, now: float) -> tuple[FloatArray | None, str, float | None]:
+    def _next(self, now: float) -> tuple[FloatArray | None, CommandReason, float | None]:
         buffer = self._buffer
         if buffer is None:
-            return None, "no-chunk", None
+            return None, CommandReason.NO_CHUNK, None
         tau = now + self.execution_latency
         if tau > buffer.last_time + TIME_TOLERANCE:
             self._start = len(buffer)
-            return None, "stale-buffer", None
+            return None, CommandReason.STALE_BUFFER, None
         target, right = buffer.sample(tau, self._start)
         self._start = right
-        return target, "new", tau
+        return target, CommandReason.NEW, tau

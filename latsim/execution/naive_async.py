@@ -2,7 +2,8 @@
 
 - :class:`NaiveAsyncExecutor` (NAE, the paper's baseline): each new chunk's actions are
   sent one per command cycle, ``a_1`` first, with no timestamps at all; the executor holds
-  once they are used up.
+  once they are used up. Its buffer holds the chunk's points at their intended times
+  ``t_obs + i * dt`` like LAE's, but NAE walks it by index and never samples it by time.
 - :class:`PacedNaiveAsyncExecutor` (``nae-paced``): the rate-correct variant many open
   systems use; points are stamped from the chunk's arrival, ``t_arrival + (i - 1) * dt``,
   and sampled at ``now``, so each new chunk drags the target back to its stale anchor.
@@ -15,9 +16,18 @@ from typing import final
 from latsim.chunk import ActionChunk, FloatArray
 from latsim.execution.base import ExecutorBase, TargetProjection
 from latsim.execution.blocking import _ArrivalStampedExecutor
-from latsim.execution.command import Workspace
+from latsim.execution.buffer import PointBuffer
+from latsim.execution.command import CommandReason, Workspace
+from latsim.execution.registry import register_strategy
 
 
+@register_strategy(
+    label="NAE",
+    colour="#d62728",
+    order=20,
+    paper=True,
+    summary="naive async: the newest chunk's actions streamed one per command cycle",
+)
 @final
 class NaiveAsyncExecutor(ExecutorBase):
     """NAE: streams the newest chunk's actions in order, one per :meth:`command` call."""
@@ -28,31 +38,37 @@ class NaiveAsyncExecutor(ExecutorBase):
         self, workspace: Workspace | None = None, project: TargetProjection | None = None
     ) -> None:
         super().__init__(workspace, project)
-        self._targets: FloatArray | None = None
         self._cursor = 0
 
     @property
     def actions_left(self) -> int:
         """Actions of the newest chunk not yet sent."""
-        return 0 if self._targets is None else len(self._targets) - self._cursor
+        return 0 if self._buffer is None else len(self._buffer) - self._cursor
 
     def _ready(self, now: float) -> bool:
         return True
 
     def _accept(self, chunk: ActionChunk, now: float) -> None:
-        self._targets = chunk.targets
+        self._buffer = PointBuffer(chunk.intended_times(), chunk.targets, chunk.t_obs, chunk.anchor)
         self._cursor = 0
 
-    def _next(self, now: float) -> tuple[FloatArray | None, str, float | None]:
-        if self._targets is None:
-            return None, "no-chunk", None
-        if self._cursor >= len(self._targets):
-            return None, "buffer-end", None
-        target = self._targets[self._cursor]
+    def _next(self, now: float) -> tuple[FloatArray | None, CommandReason, float | None]:
+        buffer = self._buffer
+        if buffer is None:
+            return None, CommandReason.NO_CHUNK, None
+        if self._cursor >= len(buffer):
+            return None, CommandReason.BUFFER_END, None
+        target = buffer.targets[self._cursor]
         self._cursor += 1
-        return target, "new", None
+        return target, CommandReason.NEW, None
 
 
+@register_strategy(
+    label="NAE-paced",
+    colour="#ff7f0e",
+    order=40,
+    summary="paced naive async: points stamped t_arrival + (i-1)*dt, sampled at now",
+)
 @final
 class PacedNaiveAsyncExecutor(_ArrivalStampedExecutor):
     """``nae-paced``: back-to-back inference, whole chunk stamped from arrival, sampled at now."""
@@ -65,5 +81,5 @@ class PacedNaiveAsyncExecutor(_ArrivalStampedExecutor):
     def _accept(self, chunk: ActionChunk, now: float) -> None:
         self._stamp(chunk, now, chunk.horizon)
 
-    def _next(self, now: float) -> tuple[FloatArray | None, str, float | None]:
+    def _next(self, now: float) -> tuple[FloatArray | None, CommandReason, float | None]:
         return self._sample_now(now)

@@ -1,10 +1,16 @@
-"""Names, units and colours the report uses for metrics and strategies."""
+"""Names, units and colours the report uses for metrics and strategies.
+
+A strategy's label, colour and order come from its registration
+(:data:`latsim.execution.STRATEGIES`); only the demonstrations' reference is defined here.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Final
+
+from latsim.execution import STRATEGIES, strategy_names
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,46 +44,46 @@ METRICS: Final[tuple[MetricSpec, ...]] = (
 )
 """The six metrics in the paper's Table 1 order."""
 
-PAPER_STRATEGY_ORDER: Final[tuple[str, ...]] = ("be", "nae", "lae")
+PAPER_STRATEGY_ORDER: Final[tuple[str, ...]] = strategy_names(paper=True)
+"""The paper's three strategies (BE, NAE, LAE) in registry order."""
 REFERENCE: Final[str] = "lae"
 """The strategy every significance test compares against the baselines."""
-BASELINES: Final[tuple[str, ...]] = ("be", "nae")
+BASELINES: Final[tuple[str, ...]] = tuple(s for s in PAPER_STRATEGY_ORDER if s != REFERENCE)
+"""The paper's baselines: its other strategies."""
 
-_NAMES: Final[dict[str, str]] = {
-    "demo": "Ref.",
-    "be": "BE",
-    "nae": "NAE",
-    "lae": "LAE",
-    "nae-paced": "NAE-paced",
-}
-_COLOURS: Final[dict[str, str]] = {
-    "demo": "#7f7f7f",
-    "be": "#1f77b4",
-    "nae": "#d62728",
-    "lae": "#2ca02c",
-    "nae-paced": "#ff7f0e",
-}
+DEMO: Final[str] = "demo"
+"""The ``strategy`` of the demonstrations' rows, shown as the reference."""
+_DEMO_NAME: Final[str] = "Ref."
+_DEMO_COLOUR: Final[str] = "#7f7f7f"
 _SPARE_COLOURS: Final[tuple[str, ...]] = ("#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
 
 
 def strategy_name(strategy: str) -> str:
-    """Display name: ``"BE"``, ``"NAE"``, ``"LAE"``, ``"Ref."`` for demos, else upper case."""
-    return _NAMES.get(strategy, strategy.upper())
+    """Display name: the registered label (``"BE"``, ``"NAE-paced"``), ``"Ref."`` for demos,
+    else upper case."""
+    if strategy == DEMO:
+        return _DEMO_NAME
+    spec = STRATEGIES.get(strategy)
+    return spec.label if spec is not None else strategy.upper()
 
 
 def strategy_colour(strategy: str, others: Sequence[str] = ()) -> str:
-    """A fixed colour per known strategy; unknown ones take spare colours in *others* order."""
-    if strategy in _COLOURS:
-        return _COLOURS[strategy]
-    unknown = [s for s in others if s not in _COLOURS]
+    """The registered colour (grey for demos); unknown ones take spare colours in *others*
+    order."""
+    if strategy == DEMO:
+        return _DEMO_COLOUR
+    spec = STRATEGIES.get(strategy)
+    if spec is not None:
+        return spec.colour
+    unknown = [s for s in others if s != DEMO and s not in STRATEGIES]
     index = unknown.index(strategy) if strategy in unknown else 0
     return _SPARE_COLOURS[index % len(_SPARE_COLOURS)]
 
 
 def order_strategies(present: Sequence[str]) -> tuple[str, ...]:
-    """BE, NAE, LAE first (those present), then any other strategies sorted by name."""
-    known = [s for s in PAPER_STRATEGY_ORDER if s in present]
-    extra = sorted({s for s in present if s not in PAPER_STRATEGY_ORDER and s != "demo"})
+    """The registered strategies present, in registry order, then any others by name."""
+    known = [s for s in STRATEGIES if s in present]
+    extra = sorted({s for s in present if s not in STRATEGIES and s != DEMO})
     return (*known, *extra)
 
 

@@ -119,10 +119,10 @@ class _SummaryRows:
     """The checked rows of one ``summary.csv``; the first problem found is raised."""
 
     def __init__(self, source: Path) -> None:
-        from latsim.execution import STRATEGIES
+        from latsim.execution import strategy_names
 
         self.source = source
-        self.strategies = sorted(STRATEGIES)
+        self.strategies = list(strategy_names())
         self.rows: list[dict[str, Any]] = []
         self.lines: dict[tuple[str, str, float | None, int], int] = {}
 

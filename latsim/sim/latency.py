@@ -17,7 +17,11 @@ to the sampled latency. That is done by the caller that runs the policy (only it
 the call); these models know nothing of it, so with ``add_compute_time = false`` the
 simulated latency is exactly ``model.sample(rng)``.
 
-Scenario files describe a model as a mapping, read by :func:`latency_model_from_mapping`::
+Each model class registers its ``kind`` with :func:`latency_kind`; :data:`LATENCY_KINDS` is
+the one registry that the scenario's ``inference.kind`` choices, its validation and
+:meth:`latsim.sim.scenario.InferenceParams.model` read. A model is also described by a
+mapping (the dataclass fields of its kind, in seconds), read by
+:func:`latency_model_from_mapping`::
 
     {kind = "fixed", value = 0.3}
     {kind = "normal", mean = 0.466, std = 0.009}            # floor = 0 by default
@@ -29,10 +33,12 @@ Scenario files describe a model as a mapping, read by :func:`latency_model_from_
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any, ClassVar
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, ClassVar, Final, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 from scipy.special import ndtr, ndtri
@@ -61,6 +67,168 @@ def _count(n: int) -> int:
     return int(n)
 
 
+@runtime_checkable
+class LatencyModel(Protocol):
+    """Any inference latency model: a frozen value drawing latencies in seconds."""
+
+    kind: ClassVar[str]
+
+    def sample(self, rng: np.random.Generator) -> float:
+        """One latency in seconds."""
+        ...
+
+    def sample_many(self, rng: np.random.Generator, n: int) -> FloatArray:
+        """*n* latencies in seconds, shape ``(n,)``."""
+        ...
+
+    def expected_value(self) -> float:
+        """The mean latency in seconds."""
+        ...
+
+    def as_mapping(self) -> dict[str, Any]:
+        """The mapping form; :func:`latency_model_from_mapping` reads it back."""
+        ...
+
+
+M = TypeVar("M", bound=type[Any])
+
+MS_SUFFIX: Final[str] = "_ms"
+"""An ``[inference]`` key ending in this holds milliseconds (divided by 1000 for a model)."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LatencyKind:
+    """One registered ``kind`` of latency model.
+
+    :param kind: the name (``"fixed"``), the model class's ``kind``.
+    :param model: the model class, a frozen dataclass whose fields are the mapping keys.
+    :param required: mapping keys without a default (the dataclass fields in order).
+    :param optional: mapping keys with a default.
+    :param nested: keys holding a latency model (a table in the mapping form).
+    :param scenario: model field -> the scenario's ``[inference]`` key it reads (keys
+        ending in ``_ms`` are milliseconds), or ``None`` if the kind is not an
+        ``inference.kind`` (``spikes``: the scenario adds spikes with ``spike_probability``).
+    :param scenario_required: ``[inference]`` key -> what it holds, for keys that must not
+        be empty for this kind.
+    """
+
+    kind: str
+    model: type[LatencyModel]
+    required: tuple[str, ...]
+    optional: tuple[str, ...]
+    nested: tuple[str, ...] = ()
+    scenario: Mapping[str, str] | None = None
+    scenario_required: Mapping[str, str] = field(default_factory=dict)
+
+    def from_mapping(self, spec: Mapping[str, object], where: str) -> LatencyModel:
+        """The model of a mapping whose keys are already known to be this kind's."""
+        for name in self.nested:
+            if name in spec and not isinstance(spec[name], Mapping):
+                raise ConfigError(
+                    f"{where}.{name} must be a latency table with a 'kind', got {spec[name]!r}"
+                )
+        args: dict[str, Any] = {}
+        for name in (*self.required, *self.optional):
+            if name in spec:
+                value = spec[name]
+                if name in self.nested:
+                    value = latency_model_from_mapping(value, f"{where}.{name}")  # type: ignore[arg-type]
+                args[name] = value
+        return self.model(**args)
+
+    def scenario_problems(self, values: object) -> list[tuple[str, str]]:
+        """``(key, message)`` for each :attr:`scenario_required` key of *values* left empty."""
+        return [
+            (
+                key,
+                f"expected a non-empty {key} ({what}) for kind {self.kind!r}, got {key} = []",
+            )
+            for key, what in self.scenario_required.items()
+            if not getattr(values, key)
+        ]
+
+    def from_scenario(self, values: object) -> LatencyModel:
+        """The model the scenario's ``[inference]`` *values* describe (milliseconds to s).
+
+        :raises ConfigError: the kind is not a scenario kind, or a required key is empty.
+        """
+        if self.scenario is None:
+            raise ConfigError(f"latency kind {self.kind!r} is not an inference.kind")
+        for key, message in self.scenario_problems(values):
+            raise ConfigError(f"inference.{key}: {message}")
+        args: dict[str, Any] = {}
+        for name, key in self.scenario.items():
+            value = getattr(values, key)
+            if key.endswith(MS_SUFFIX):
+                value = (
+                    tuple(v / 1000.0 for v in value) if isinstance(value, tuple) else value / 1000.0
+                )
+            args[name] = value
+        return self.model(**args)
+
+
+_KINDS: dict[str, LatencyKind] = {}
+
+LATENCY_KINDS: Final[Mapping[str, LatencyKind]] = MappingProxyType(_KINDS)
+"""Kind name -> :class:`LatencyKind`, in registration order (read-only)."""
+
+
+def latency_kind(
+    *,
+    nested: tuple[str, ...] = (),
+    scenario: Mapping[str, str] | None = None,
+    scenario_required: Mapping[str, str] | None = None,
+) -> Callable[[M], M]:
+    """Class decorator (above ``@dataclass``): register a latency model under its ``kind``.
+
+    The mapping keys are the dataclass's fields; the keyword arguments are
+    :class:`LatencyKind`'s.
+    """
+
+    def decorate(cls: M) -> M:
+        kind = cls.kind
+        if kind in _KINDS:
+            raise ConfigError(f"latency kind {kind!r} is already registered")
+        fields = [f for f in dataclasses.fields(cls) if f.init]
+        names = {f.name for f in fields}
+        unknown = [n for n in (*nested, *(scenario or {})) if n not in names]
+        if unknown:
+            raise ConfigError(f"latency kind {kind!r}: {unknown} are not fields of {cls.__name__}")
+        _KINDS[kind] = LatencyKind(
+            kind=kind,
+            model=cls,
+            required=tuple(f.name for f in fields if _no_default(f)),
+            optional=tuple(f.name for f in fields if not _no_default(f)),
+            nested=nested,
+            scenario=None if scenario is None else MappingProxyType(dict(scenario)),
+            scenario_required=MappingProxyType(dict(scenario_required or {})),
+        )
+        return cls
+
+    return decorate
+
+
+def _no_default(f: dataclasses.Field[Any]) -> bool:
+    return f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+
+
+def scenario_latency_kinds() -> tuple[str, ...]:
+    """The kinds a scenario's ``inference.kind`` may name, in registration order."""
+    return tuple(k for k, spec in _KINDS.items() if spec.scenario is not None)
+
+
+def latency_kind_spec(kind: str) -> LatencyKind:
+    """The registered *kind*.
+
+    :raises ConfigError: an unknown kind; the message lists the registered ones.
+    """
+    try:
+        return _KINDS[kind]
+    except KeyError:
+        raise ConfigError(f"unknown latency kind {kind!r}; allowed: {', '.join(_KINDS)}") from None
+
+
+@latency_kind(scenario={"value": "latency_ms"})
 @dataclass(frozen=True, slots=True)
 class FixedLatency:
     """Always the same latency, as the paper's inserted delays.
@@ -91,6 +259,7 @@ class FixedLatency:
         return {"kind": self.kind, "value": self.value}
 
 
+@latency_kind(scenario={"mean": "latency_ms", "std": "std_ms"})
 @dataclass(frozen=True, slots=True)
 class NormalLatency:
     """A normal distribution truncated below at *floor* (resampled, not clamped).
@@ -145,6 +314,7 @@ class NormalLatency:
         return {"kind": self.kind, "mean": self.mean, "std": self.std, "floor": self.floor}
 
 
+@latency_kind(scenario={"median": "latency_ms", "sigma": "sigma"})
 @dataclass(frozen=True, slots=True)
 class LognormalLatency:
     """``median * exp(sigma * Z)``, ``Z ~ N(0, 1)``: positive with a long right tail.
@@ -189,6 +359,10 @@ class LognormalLatency:
         return {"kind": self.kind, "median": self.median, "sigma": self.sigma}
 
 
+@latency_kind(
+    scenario={"samples": "samples_ms"},
+    scenario_required={"samples_ms": "measured latencies in ms"},
+)
 @dataclass(frozen=True, slots=True)
 class EmpiricalLatency:
     """Resampling with replacement from measured latencies (e.g. timed policy calls).
@@ -227,6 +401,7 @@ class EmpiricalLatency:
         return {"kind": self.kind, "samples": list(self.samples)}
 
 
+@latency_kind(nested=("base", "extra"))
 @dataclass(frozen=True, slots=True)
 class SpikeLatency:
     """A base latency plus, with probability *probability* per call, an extra delay.
@@ -242,8 +417,9 @@ class SpikeLatency:
     kind: ClassVar[str] = "spikes"
 
     def __post_init__(self) -> None:
+        models = tuple(k.model for k in _KINDS.values())
         for name in ("base", "extra"):
-            if not isinstance(getattr(self, name), _MODEL_TYPES):
+            if not isinstance(getattr(self, name), models):
                 raise ConfigError(
                     f"spikes latency: {name} must be a latency model, got {getattr(self, name)!r}"
                 )
@@ -285,28 +461,10 @@ class SpikeLatency:
         }
 
 
-LatencyModel = FixedLatency | NormalLatency | LognormalLatency | EmpiricalLatency | SpikeLatency
-"""Any inference latency model."""
-
-_MODEL_TYPES = (FixedLatency, NormalLatency, LognormalLatency, EmpiricalLatency, SpikeLatency)
-
-_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    # kind: (required keys, optional keys)
-    "fixed": (("value",), ()),
-    "normal": (("mean", "std"), ("floor",)),
-    "lognormal": (("median", "sigma"), ()),
-    "empirical": (("samples",), ()),
-    "spikes": (("base", "probability", "extra"), ()),
-}
-
-LATENCY_KINDS: tuple[str, ...] = tuple(_KEYS)
-"""The ``kind`` values :func:`latency_model_from_mapping` accepts."""
-
-
 def latency_model_from_mapping(
     spec: Mapping[str, object], where: str = "inference.latency"
 ) -> LatencyModel:
-    """Build a model from its scenario-file mapping (``kind`` plus that kind's keys).
+    """Build a model from its mapping form (``kind`` plus that kind's keys, in seconds).
 
     :param spec: e.g. ``{"kind": "normal", "mean": 0.466, "std": 0.009}``.
     :param where: where the mapping came from (file and key), used in error messages.
@@ -315,9 +473,10 @@ def latency_model_from_mapping(
     if not isinstance(spec, Mapping):
         raise ConfigError(f"{where}: a latency model must be a table with a 'kind', got {spec!r}")
     kind = spec.get("kind")
-    if not isinstance(kind, str) or kind not in _KEYS:
-        raise ConfigError(f"{where}.kind must be one of {', '.join(LATENCY_KINDS)}; got {kind!r}")
-    required, optional = _KEYS[kind]
+    if not isinstance(kind, str) or kind not in _KINDS:
+        raise ConfigError(f"{where}.kind must be one of {', '.join(_KINDS)}; got {kind!r}")
+    registered = _KINDS[kind]
+    required, optional = registered.required, registered.optional
     given = set(spec) - {"kind"}
     missing = [k for k in required if k not in given]
     unknown = sorted(given - set(required) - set(optional))
@@ -332,29 +491,8 @@ def latency_model_from_mapping(
             f"required {list(required)}, optional {list(optional)}"
         )
     try:
-        return _build(kind, spec, where)
+        return registered.from_mapping(spec, where)
     except ConfigError as exc:
         if str(exc).startswith(where):
             raise
         raise ConfigError(f"{where}: {exc}") from exc
-
-
-def _build(kind: str, spec: Mapping[str, object], where: str) -> LatencyModel:
-    if kind == "fixed":
-        return FixedLatency(spec["value"])  # type: ignore[arg-type]
-    if kind == "normal":
-        return NormalLatency(spec["mean"], spec["std"], spec.get("floor", 0.0))  # type: ignore[arg-type]
-    if kind == "lognormal":
-        return LognormalLatency(spec["median"], spec["sigma"])  # type: ignore[arg-type]
-    if kind == "empirical":
-        return EmpiricalLatency(spec["samples"])  # type: ignore[arg-type]
-    base = spec["base"]
-    extra = spec["extra"]
-    for name, sub in (("base", base), ("extra", extra)):
-        if not isinstance(sub, Mapping):
-            raise ConfigError(f"{where}.{name} must be a latency table with a 'kind', got {sub!r}")
-    return SpikeLatency(
-        latency_model_from_mapping(base, f"{where}.base"),  # type: ignore[arg-type]
-        spec["probability"],  # type: ignore[arg-type]
-        latency_model_from_mapping(extra, f"{where}.extra"),  # type: ignore[arg-type]
-    )

@@ -27,7 +27,7 @@ from latsim.data import (
     VectorStream,
 )
 from latsim.errors import DataError
-from latsim.execution import ExecutorBase, Workspace, make_executor
+from latsim.execution import ExecutorBase, Workspace, strategy_spec
 from latsim.geometry import project_pose9
 from latsim.policy import Policy
 from latsim.provenance import KEY_LENGTH, code_version, differences
@@ -123,19 +123,13 @@ def _finish_trace(cell: Cell, times: FloatArray, wrench: FloatArray) -> pd.DataF
 
 
 def make_rollout_executor(scenario: Scenario, strategy: str) -> ExecutorBase:
-    """The executor for *strategy* with the scenario's parameters, on 9-D pose targets."""
+    """The executor for *strategy* with the scenario's ``[execution]`` settings (those its
+    :class:`~latsim.execution.StrategySpec` names), on 9-D pose targets."""
     execution = scenario.execution
-    params: dict[str, Any] = {
-        "workspace": Workspace(
-            np.array(execution.workspace_lower_m), np.array(execution.workspace_upper_m)
-        ),
-        "project": project_pose9,
-    }
-    if strategy == "be":
-        params["n_exec"] = execution.n_exec
-    if strategy == "lae":
-        params["execution_latency"] = execution.execution_latency_s
-    return make_executor(strategy, **params)
+    workspace = Workspace(
+        np.array(execution.workspace_lower_m), np.array(execution.workspace_upper_m)
+    )
+    return strategy_spec(strategy).build(execution, workspace=workspace, project=project_pose9)
 
 
 def run_rollout(

@@ -13,25 +13,25 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Final, Literal
+from typing import Final
 
 from latsim.config import Problem, content_hash, load_scenario, param, section
+from latsim.data import ACTION_HORIZON, DemoProcessing
 from latsim.errors import ConfigError
+from latsim.execution import strategy_names
+from latsim.sensing import DEMO_GRID_DT
 from latsim.sim.camera import CameraParams
 from latsim.sim.contact import ContactParams, TaskGeometry
 from latsim.sim.controller import ControllerParams
 from latsim.sim.ft_sensor import FTSensorParams
 from latsim.sim.latency import (
-    EmpiricalLatency,
     FixedLatency,
     LatencyModel,
-    LognormalLatency,
-    NormalLatency,
     SpikeLatency,
+    latency_kind_spec,
+    scenario_latency_kinds,
 )
 from latsim.sim.operator import OperatorParams
-
-LatencyKind = Literal["fixed", "normal", "lognormal", "empirical"]
 
 MAX_LATENCY_MS: Final[float] = 10_000.0
 """Largest inference latency (and spread, spike, sample) any scenario key or flag accepts."""
@@ -93,9 +93,15 @@ class SetupParams:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class InferenceParams:
-    """Simulated inference latency (paper "Experimental conditions": fixed 100/300/500 ms)."""
+    """Simulated inference latency (paper "Experimental conditions": fixed 100/300/500 ms).
 
-    kind: LatencyKind = param("fixed", doc="latency distribution")
+    ``kind`` names a model registered in :data:`latsim.sim.latency.LATENCY_KINDS`, which
+    also says which of these keys it reads; spikes are added to any kind.
+    """
+
+    kind: str = param(
+        "fixed", choices=scenario_latency_kinds, doc="latency distribution (a registered kind)"
+    )
     latency_ms: float = param(
         300.0,
         unit="ms",
@@ -121,28 +127,14 @@ class InferenceParams:
     )
 
     def checks(self) -> Iterator[Problem]:
-        """An empirical distribution needs its samples (found at load, not after the demos)."""
-        if self.kind == "empirical" and not self.samples_ms:
-            yield (
-                ("kind", "samples_ms"),
-                "expected a non-empty samples_ms (measured latencies in ms) for kind "
-                "'empirical', got samples_ms = []",
-            )
+        """The keys the kind needs must be set (e.g. empirical samples, found at load, not
+        after the demos)."""
+        for key, problem in latency_kind_spec(self.kind).scenario_problems(self):
+            yield ("kind", key), problem
 
     def model(self) -> LatencyModel:
         """The latency model these parameters describe (seconds)."""
-        base: LatencyModel
-        value = self.latency_ms / 1000.0
-        if self.kind == "fixed":
-            base = FixedLatency(value)
-        elif self.kind == "normal":
-            base = NormalLatency(value, self.std_ms / 1000.0)
-        elif self.kind == "lognormal":
-            base = LognormalLatency(value, self.sigma)
-        else:
-            if not self.samples_ms:
-                raise ConfigError("inference.samples_ms must list latencies for kind 'empirical'")
-            base = EmpiricalLatency(tuple(s / 1000.0 for s in self.samples_ms))
+        base = latency_kind_spec(self.kind).from_scenario(self)
         if self.spike_probability > 0.0:
             return SpikeLatency(base, self.spike_probability, FixedLatency(self.spike_ms / 1000))
         return base
@@ -183,11 +175,24 @@ class ExecutionParams:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class PolicyParams:
-    """The policy fitted on the demos (paper "Policy instantiation")."""
+    """The policy fitted on the demos (paper "Policy instantiation").
+
+    ``horizon`` and ``dt_s`` are how the demos are processed for the fit
+    (:meth:`demo_processing`); ``dt_s`` also picks the frames a recorded demo keeps.
+    """
 
     k: int = param(5, minimum=1, maximum=100)
-    horizon: int = param(16, minimum=1, maximum=256, doc="Tp")
-    dt_s: float = param(0.1, unit="s", exclusive_minimum=0.0, doc="10 Hz grid")
+    horizon: int = param(
+        ACTION_HORIZON, minimum=1, maximum=256, doc="Tp: actions per chunk the policy predicts"
+    )
+    dt_s: float = param(
+        DEMO_GRID_DT, unit="s", exclusive_minimum=0.0, doc="grid the demos are synchronised to"
+    )
+
+    def demo_processing(self) -> DemoProcessing:
+        """How the demos are processed for this policy: the ``dt_s`` grid, ``horizon`` actions
+        (every other step as :class:`~latsim.data.DemoProcessing`'s default)."""
+        return DemoProcessing(dt=self.dt_s, horizon=self.horizon)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -196,20 +201,24 @@ class ExperimentParams:
 
     demos: int = param(20, minimum=1, maximum=1000)
     demo_seed: int = param(1000, minimum=0, doc="demo i uses seed demo_seed + i")
-    strategies: tuple[str, ...] = param(("be", "nae", "lae"))
+    strategies: tuple[str, ...] = param(
+        strategy_names(paper=True),
+        choices=strategy_names,
+        min_length=1,
+        doc="execution strategies, registered in latsim.execution.STRATEGIES",
+    )
     latencies_ms: tuple[float, ...] = param(
         (100.0, 300.0, 500.0), unit="ms", minimum=0.0, maximum=MAX_LATENCY_MS
     )
     rollouts: int = param(20, minimum=1, maximum=10_000, doc="seeds 0..rollouts-1 per cell")
 
     def __post_init__(self) -> None:
-        from latsim.execution import STRATEGIES
-
-        unknown = [s for s in self.strategies if s not in STRATEGIES]
-        if unknown or not self.strategies:
+        # a file's values were checked by the loader; this catches values set in code
+        allowed = strategy_names()
+        if not self.strategies or any(s not in allowed for s in self.strategies):
             raise ConfigError(
-                f"experiment.strategies must be a non-empty list of {sorted(STRATEGIES)}, "
-                f"got {list(self.strategies)}"
+                f"experiment.strategies must be a non-empty list of registered strategies "
+                f"({', '.join(allowed)}), got {list(self.strategies)}"
             )
         if not self.latencies_ms or any(v < 0 for v in self.latencies_ms):
             raise ConfigError(

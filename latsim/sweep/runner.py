@@ -48,6 +48,7 @@ import pandas as pd
 from latsim.atomic import write_bytes_atomic, write_json_atomic
 from latsim.data import create_dataset, list_episodes, refresh_dataset_summary, write_episode
 from latsim.errors import ConfigError, DataError
+from latsim.execution import STRATEGIES
 from latsim.fitting import fit_knn_policy
 from latsim.metrics import METRIC_COLUMNS, SUMMARY_COLUMNS, metrics_from_trace, metrics_row
 from latsim.policy import KNNPolicy
@@ -308,7 +309,13 @@ def _fitted_policy(scenario: Scenario, paths: SweepPaths, notify: Notify) -> str
             notify(f"{exc}; fitting the policy again")
             refit = True
     if refit or not paths.policy.exists():
-        fit_knn_policy(paths.demos, paths.policy, k=scenario.policy.k, overwrite=refit)
+        fit_knn_policy(
+            paths.demos,
+            paths.policy,
+            k=scenario.policy.k,
+            processing=scenario.policy.demo_processing(),
+            overwrite=refit,
+        )
     return policy_sha256(paths.policy)
 
 
@@ -390,15 +397,17 @@ def run_sweep(
 
 
 def summary_frame(rows: Iterable[dict[str, Any]]) -> pd.DataFrame:
-    """The summary table: documented columns, demos first, then rollouts in grid order."""
+    """The summary table: documented columns, demos first, then rollouts by latency, then
+    strategy in :data:`~latsim.execution.STRATEGIES` order (unregistered ones last, by name),
+    then seed."""
     frame = pd.DataFrame(list(rows))
     missing = [c for c in SUMMARY_COLUMNS if c not in frame.columns]
     if missing:
         raise DataError(f"run rows lack summary columns {missing}")
-    order = {"demo": 0, "be": 1, "nae": 2, "lae": 3}
+    order = {"demo": 0, **{name: rank for rank, name in enumerate(STRATEGIES, start=1)}}
     frame = frame.assign(
         _kind=frame["kind"].map({"demo": 0, "rollout": 1}),
-        _strategy=frame["strategy"].map(lambda s: order.get(s, 9)),
+        _strategy=frame["strategy"].map(lambda s: order.get(s, len(order))),
         _latency=frame["inference_latency_ms"].fillna(-1.0),
     ).sort_values(["_kind", "_latency", "_strategy", "strategy", "seed"], kind="stable")
     return frame.loc[:, list(SUMMARY_COLUMNS)].reset_index(drop=True)

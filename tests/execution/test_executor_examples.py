@@ -238,7 +238,7 @@ def test_workspace_validates_bounds() -> None:
 
 
 def test_make_executor_names_allowed_strategies() -> None:
-    with pytest.raises(ConfigError, match="allowed: be, lae, nae, nae-paced"):
+    with pytest.raises(ConfigError, match="allowed: be, nae, lae, nae-paced"):
         make_executor("fast")
     with pytest.raises(ConfigError, match="strategy 'lae'"):
         make_executor("lae")
