@@ -47,7 +47,9 @@ def _traces(scenario_path: Path, demos: int | None, work: Path) -> dict[str, pd.
     for path in sorted((dataset / "traces").glob("*.parquet")):
         out[path.stem] = pd.read_parquet(path)
         print(f"  {path.stem}: {len(out[path.stem])} rows", file=sys.stderr)
-    fit_knn_policy(dataset, work / "policy", k=scenario.policy.k)
+    fit_knn_policy(
+        dataset, work / "policy", k=scenario.policy.k, processing=scenario.policy.demo_processing()
+    )
     policy = KNNPolicy.load(work / "policy")
     for strategy, latency, camera in ROLLOUTS:
         name = f"rollout-{strategy}-{latency:g}ms-{'camera' if camera else 'nocamera'}"

@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from latsim.cli import main
+from latsim.cli import build_parser, main
 from latsim.data import (
     POSE7_COLUMNS,
     WRENCH_COLUMNS,
+    DemoProcessing,
     Episode,
     FrameStream,
     VectorStream,
@@ -83,3 +85,49 @@ def test_fit_cli_reports_a_missing_dataset_and_refuses_to_overwrite(
     assert main(["fit", str(demos_dir), "--out", str(out)]) == 2
     assert "already exists" in capsys.readouterr().err
     assert main(["fit", str(demos_dir), "--out", str(out), "--overwrite"]) == 0
+
+
+# --- issue 10: [policy] horizon and dt_s are what the demos are processed with -------------
+
+
+def test_fit_cli_takes_the_horizon_and_the_grid_period(demos_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "policy"
+    assert main(["fit", str(demos_dir), "--out", str(out), "--horizon", "4", "--dt", "0.2"]) == 0
+    policy = KNNPolicy.load(out)
+    assert (policy.pred_horizon, policy.dt) == (4, 0.2)
+    demos = process_dataset(demos_dir, DemoProcessing(dt=0.2, horizon=4))
+    assert policy.n_samples == len(demos)
+
+
+def test_fit_cli_defaults_are_demo_processing_s(demos_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "policy"
+    assert main(["fit", str(demos_dir), "--out", str(out)]) == 0
+    policy = KNNPolicy.load(out)
+    default = DemoProcessing()
+    assert (policy.pred_horizon, policy.dt) == (default.horizon, default.dt) == (16, 0.1)
+    helps = {a.dest: a.help for a in _subparser("fit")._actions}
+    assert f"default {default.horizon}," in str(helps["horizon"])
+    assert f"default {default.dt:g}," in str(helps["dt"])
+
+
+@pytest.mark.parametrize(
+    ("flags", "named"),
+    [(["--horizon", "0"], "--horizon"), (["--dt", "0"], "--dt"), (["--dt", "nan"], "--dt")],
+)
+def test_fit_cli_refuses_a_bad_horizon_or_period(
+    demos_dir: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    flags: list[str],
+    named: str,
+) -> None:
+    assert main(["fit", str(demos_dir), "--out", str(tmp_path / "p"), *flags]) == 2
+    err = capsys.readouterr().err
+    assert named in err
+    assert err.count("\n") == 1
+
+
+def _subparser(name: str) -> argparse.ArgumentParser:
+    parser = build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return commands.choices[name]  # type: ignore[no-any-return]
