@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 from latsim.chunk import ActionChunk, FloatArray
 from latsim.errors import InvalidChunkError, TimeWentBackwards
@@ -196,3 +196,9 @@ class ExecutorBase(ABC):
                 f"{self._last_now!r} s already seen (or not a number)"
             )
         self._last_now = now
+
+
+if TYPE_CHECKING:  # mypy proves that every ExecutorBase is an Executor
+
+    def _is_an_executor(executor: ExecutorBase) -> Executor:
+        return executor
