@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from latsim.chunk import ActionChunk, FloatArray
-from latsim.errors import InvalidChunkError
+from latsim.errors import DataError, InvalidChunkError
 from latsim.execution import Command, ExecutorBase, NaiveAsyncExecutor, Workspace
 from latsim.execution.base import TargetProjection
 from latsim.geometry import project_pose9
@@ -99,6 +99,13 @@ def same(a: Command, b: Command) -> None:
         assert a.target.flags.writeable == b.target.flags.writeable
 
 
+def _command(executor: ExecutorBase, now: float) -> tuple[Command | None, str | None]:
+    try:
+        return executor.command(now), None
+    except DataError as exc:
+        return None, str(exc)
+
+
 @settings(max_examples=300, deadline=None)
 @given(ops=operations, pose=st.booleans())
 def test_nae_on_the_point_buffer_commands_what_the_list_nae_commanded(
@@ -130,7 +137,11 @@ def test_nae_on_the_point_buffer_commands_what_the_list_nae_commanded(
             new.on_inference_failed(now)
             old.on_inference_failed(now)
         elif op == "command":
-            same(new.command(now), old.command(now))
+            new_command, new_error = _command(new, now)
+            old_command, old_error = _command(old, now)
+            assert new_error == old_error  # a degenerate rotation fails both alike
+            if old_command is not None and new_command is not None:
+                same(new_command, old_command)
         assert new.actions_left == old.actions_left
         assert new.inference_in_flight == old.inference_in_flight
         assert new.chunks_accepted == old.chunks_accepted
