@@ -5,7 +5,7 @@ key also holds :func:`latsim.provenance.code_version`, so results of other code 
 
 - **demos**: every section but ``name``, ``description``, ``inference``, ``execution``,
   ``policy`` and the rollout grid (the demos run no policy and no executor), plus the demo
-  count and seed;
+  count and seed and ``policy.dt_s`` (an episode keeps the frames of that grid only);
 - **policy**: the demos' key and the ``[policy]`` section;
 - **rollout**: every section but ``name``, ``description`` and ``experiment`` (the run's
   strategy, latency and seed are the run's own), the policy's content hash and the run.
@@ -34,6 +34,8 @@ def demo_parameters(scenario: Scenario) -> dict[str, Any]:
     for key in _NOT_FOR_DEMOS:
         mapping.pop(key, None)
     mapping["demos"] = {k: experiment[k] for k in ("demos", "demo_seed")}
+    # the episode keeps only the frames its grid of this period uses
+    mapping["demo_grid_dt_s"] = scenario.policy.dt_s
     return mapping
 
 

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from sweep_fixtures import write_scenario
+from sweep_fixtures import SCENARIOS, write_scenario
 
+from latsim.sim.keys import demo_parameters_key, demos_key
 from latsim.sim.scenario import load
 from latsim.sweep import RunSpec, rollout_specs
 from latsim.sweep.plan import duplicate_entries, latency_label
@@ -83,3 +85,11 @@ def test_distinct_close_latencies_are_both_run(tmp_path: Path) -> None:
         "rollout-be-300.0000001ms-seed000",
     ]
     assert duplicate_entries(scenario) == []
+
+
+def test_the_demo_grid_period_is_part_of_the_demos_key() -> None:
+    # an episode keeps only the frames its policy.dt_s grid uses (latsim.sim.runs._episode)
+    scenario = load(SCENARIOS / "smoke.toml")
+    other = replace(scenario, policy=replace(scenario.policy, dt_s=0.2))
+    assert demos_key(other) != demos_key(scenario)
+    assert demo_parameters_key(other) != demo_parameters_key(scenario)
