@@ -3,28 +3,34 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# The EGM adapter is its own distribution (latsim-egm), installed editable next to latsim.
+EGM := adapters/egm
 
-.PHONY: test paper lint typecheck contracts unit bench clean
+.PHONY: test paper lint typecheck contracts unit bench clean egm-proto
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-$(STAMP): $(BIN)/python pyproject.toml
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+$(STAMP): $(BIN)/python pyproject.toml $(EGM)/pyproject.toml
+	$(BIN)/python -m pip install --quiet -e '.[dev]' -e '$(EGM)[dev]'
 	touch $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check latsim tests benchmarks
+	$(BIN)/ruff check $(EGM)
 
 typecheck: $(STAMP)
 	$(BIN)/mypy --strict latsim
+	$(BIN)/mypy --strict --config-file $(EGM)/pyproject.toml $(EGM)/latsim_egm
 
 contracts: $(STAMP)
 	$(BIN)/lint-imports
+	$(BIN)/lint-imports --config $(EGM)/pyproject.toml
 
 unit: $(STAMP)
 	$(BIN)/pytest -q
+	$(BIN)/pytest -q $(EGM)/tests
 
 test: lint typecheck contracts unit
 
@@ -37,6 +43,9 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_camera.py
 	$(BIN)/python benchmarks/bench_ft.py --report
 	$(BIN)/python benchmarks/bench_sim.py
+
+egm-proto: $(STAMP)
+	$(BIN)/python -m latsim_egm.protogen
 
 clean:
 	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache .hypothesis
