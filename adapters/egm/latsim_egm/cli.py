@@ -15,6 +15,7 @@ from importlib import metadata
 from typing import NoReturn
 
 from latsim.errors import LatsimError
+
 from latsim_egm import __version__
 
 

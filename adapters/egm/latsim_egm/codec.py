@@ -14,8 +14,9 @@ send ``EgmRobot.utilizationRate = 10`` (a double), which the RobotWare 6.08 file
 declare; in RW6 mode this codec reads and writes it as field 10 all the same.
 
 Decoding raises :class:`MalformedDatagram` and nothing else for any input bytes: protobuf's
-parser errors, missing ``required`` fields (ABB's parser rejects those too) and anything
-unexpected from the C extension are turned into it. Encoding raises ``ValueError`` for a
+parser errors, missing ``required`` fields (which protobuf's Python parser accepts, reading
+them as 0, and ABB's C++ parser rejects) and anything unexpected from the C extension are
+turned into it. Encoding raises ``ValueError`` for a
 value the schema cannot carry (a RobotWare 7 field in RW6 mode, an out-of-range integer).
 """
 
@@ -348,6 +349,11 @@ def _parse(data: bytes, cls: Any) -> Any:
         raise MalformedDatagram(
             f"{cls.DESCRIPTOR.name}: {len(data)} bytes do not parse: {exc}"
         ) from exc
+    # protobuf's Python parser does not enforce proto2 `required` (ABB's C++ parser does):
+    # a pose without its z would otherwise read as z = 0.
+    if not msg.IsInitialized():
+        missing = ", ".join(msg.FindInitializationErrors())
+        raise MalformedDatagram(f"{cls.DESCRIPTOR.name}: required fields missing: {missing}")
     return msg
 
 
