@@ -26,7 +26,7 @@ typecheck: $(STAMP)
 
 contracts: $(STAMP)
 	$(BIN)/lint-imports
-	$(BIN)/lint-imports --config $(EGM)/pyproject.toml
+	$(BIN)/lint-imports $(EGM)/pyproject.toml
 
 unit: $(STAMP)
 	$(BIN)/pytest -q
