@@ -2,7 +2,7 @@
 
 The smoke scenario's first demonstration is run (the simulated operator teleoperates the
 cell; nothing is rendered while it runs), and its camera poses, one per 60 Hz frame with
-the held stud where it was, are replayed: ``Cell.frame_image`` renders frame i (scene,
+the held stud where it was, are replayed: ``Plant.render`` renders frame i (scene,
 held stud, lighting jitter, pixel noise) and ``encode_image_hog`` turns it into the 600-D
 HOG (resize to 96 x 96, grey, HOG), which is what every inference of a camera rollout
 costs. ``--frames`` frames spread evenly over the demonstration are timed one call at a
@@ -29,7 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import machine, percentile_table_ms, percentiles_us, time_calls_ns, write_section
 
 from latsim.sensing import encode_image_hog
-from latsim.sim.cell import Cell, spawn_generators
+from latsim.sim.cell import Cell
+from latsim.sim.devices import spawn_generators
 from latsim.sim.operator import SimulatedOperator
 from latsim.sim.runs import TeleopDevice, demo_seed
 from latsim.sim.scenario import load
@@ -66,18 +67,19 @@ def main() -> None:
     parser.add_argument("--no-report", action="store_true", help="print only")
     args = parser.parse_args()
     cell = demo_cell()
-    count = len(cell.frame_poses)
+    frame_image = cell.sensors.frame_image
+    count = len(cell.sensors.shots)
     indices = np.linspace(0, count - 1, min(args.frames, count)).round().astype(int).tolist()
-    images = [cell.frame_image(i) for i in indices]
+    images = [frame_image(i) for i in indices]
     load_average = os.getloadavg()[0]
-    render = percentiles_us(timed(indices, args.repeats, cell.frame_image))
+    render = percentiles_us(timed(indices, args.repeats, frame_image))
     by_index = dict(zip(indices, images, strict=True))
     hog = percentiles_us(timed(indices, args.repeats, lambda i: encode_image_hog(by_index[i])))
     both = percentiles_us(
-        timed(indices, args.repeats, lambda i: encode_image_hog(cell.frame_image(i)))
+        timed(indices, args.repeats, lambda i: encode_image_hog(frame_image(i)))
     )
     rows = [
-        ("`Cell.frame_image`: render one 320 x 240 frame", render),
+        ("`Plant.render`: render one 320 x 240 frame", render),
         ("`encode_image_hog` of that frame (-> 600-D)", hog),
         ("both: one camera observation", both),
     ]

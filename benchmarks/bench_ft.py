@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import machine, write_section
 
-from latsim.sim.ft_sensor import FTSensorModel, FTSensorParams
+from latsim.plant.ft_sensor import FTSensorModel, FTSensorParams
 from latsim.sim.scenario import load
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "smoke.toml"

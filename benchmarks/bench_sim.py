@@ -29,15 +29,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import machine, write_section
 
-import latsim.sim.cell as cell_module
+import latsim.runtime.loop as runtime_module
 import latsim.sim.runs as runs_module
 from latsim.execution import ExecutorBase
 from latsim.fitting import fit_knn_policy
+from latsim.plant import FTSensorModel, Plant
 from latsim.policy import KNNPolicy
-from latsim.sim.ft_sensor import FTSensorModel
+from latsim.runtime import Runtime
 from latsim.sim.runs import record_demos, run_rollout
 from latsim.sim.scenario import load
-from latsim.sim.trace import TraceRecorder
+from latsim.trace import TraceRecorder
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "smoke.toml"
 SEED = 0
@@ -46,11 +47,11 @@ SEED = 0
 # (component, owner, attribute): wall time spent inside owner.attribute is charged to the
 # component, exclusive of the other timed methods it calls.
 TIMED: tuple[tuple[str, Any, str], ...] = (
-    ("plant: controller, contact, F/T input (every 4 ms cycle)", cell_module.Cell, "advance_plant"),
+    ("plant: controller, contact, F/T input (every 4 ms cycle)", Plant, "advance_to_tick"),
     ("F/T output samples (read once per observation)", FTSensorModel, "samples_after"),
-    ("camera render", cell_module.Cell, "frame_image"),
-    ("HOG encode", cell_module, "encode_image_hog"),
-    ("observation assembly", cell_module.Cell, "observe"),
+    ("camera render", Plant, "render"),
+    ("HOG encode", runtime_module, "encode_image_hog"),
+    ("observation assembly", Runtime, "_observe"),
     ("policy: k-NN predict", KNNPolicy, "predict"),
     ("executor: command, on_chunk, wants_inference", ExecutorBase, "command"),
     ("executor: command, on_chunk, wants_inference", ExecutorBase, "on_chunk"),

@@ -3,7 +3,8 @@
 Everything in latsim that needs the time takes it as an argument (``now``); only the
 drivers at the edge (the SimPy model, the real-time runner, tests) own a clock and read it.
 
-- :class:`SimClock` reads a SimPy environment's virtual time.
+- :class:`SimClock` reads a SimPy environment's virtual time, kept in integer ticks of
+  1/3000 s (:mod:`latsim.ticks`), and returns it in seconds.
 - :class:`WallClock` reads :func:`time.monotonic`, optionally shifted by an offset.
 - :class:`ManualClock` is set or advanced by hand and refuses to go backwards.
 """
@@ -13,9 +14,8 @@ from __future__ import annotations
 import time
 from typing import Protocol, final, runtime_checkable
 
-import simpy
-
-from latsim.errors import TimeWentBackwards
+from latsim.errors import ConfigError, TimeWentBackwards
+from latsim.ticks import TICKS_PER_SECOND
 
 
 @runtime_checkable
@@ -31,25 +31,50 @@ class Clock(Protocol):
         ...
 
 
-@final
-class SimClock:
-    """Virtual time of a :class:`simpy.Environment`; waiting costs no real time."""
-
-    __slots__ = ("_env",)
-
-    def __init__(self, env: simpy.Environment) -> None:
-        self._env = env
+class SimEnvironment(Protocol):
+    """What :class:`SimClock` reads of a SimPy environment (``simpy.Environment`` or
+    ``simpy.rt.RealtimeEnvironment``; no SimPy import is needed here)."""
 
     @property
-    def env(self) -> simpy.Environment:
+    def now(self) -> float:
+        """The environment's time in its own unit."""
+        ...
+
+
+@final
+class SimClock:
+    """Virtual time of a SimPy environment, in seconds.
+
+    :param env: the environment; its time unit is one tick.
+    :param ticks_per_second: ticks per second of the environment's time (the simulated
+        cell's 3000; 1 for an environment that counts seconds).
+
+    Waiting costs no real time in a plain environment; in a real-time environment
+    (anything with a ``factor``, wall seconds per tick, as ``simpy.rt.RealtimeEnvironment``)
+    :meth:`seconds_until` is the wall time the environment will take to get there.
+    """
+
+    __slots__ = ("_env", "_tps")
+
+    def __init__(self, env: SimEnvironment, ticks_per_second: float = TICKS_PER_SECOND) -> None:
+        if not ticks_per_second > 0:
+            raise ConfigError(f"SimClock ticks_per_second must be > 0, got {ticks_per_second!r}")
+        self._env = env
+        self._tps = ticks_per_second
+
+    @property
+    def env(self) -> SimEnvironment:
         """The environment whose time this clock reads."""
         return self._env
 
     def now(self) -> float:
-        return float(self._env.now)
+        return self._env.now / self._tps
 
     def seconds_until(self, deadline: float) -> float:
-        return 0.0
+        factor = getattr(self._env, "factor", None)
+        if factor is None:
+            return 0.0
+        return max(0.0, (deadline * self._tps - self._env.now) * float(factor))
 
 
 @final

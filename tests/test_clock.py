@@ -2,9 +2,11 @@ from __future__ import annotations
 
 import pytest
 import simpy
+import simpy.rt
 
 from latsim.clock import Clock, ManualClock, SimClock, WallClock
-from latsim.errors import LatsimError, TimeWentBackwards
+from latsim.errors import ConfigError, LatsimError, TimeWentBackwards
+from latsim.ticks import TICKS_PER_SECOND
 
 
 def test_manual_clock_moves_only_forward(manual_clock: ManualClock) -> None:
@@ -26,20 +28,39 @@ def test_time_went_backwards_is_a_latsim_value_error() -> None:
     assert issubclass(TimeWentBackwards, ValueError)
 
 
-def test_sim_clock_reads_environment_time() -> None:
-    env = simpy.Environment(initial_time=2.0)
+def test_sim_clock_reads_environment_ticks_in_seconds() -> None:
+    # The simulated cell's environment counts ticks of 1/3000 s; the clock says seconds.
+    env = simpy.Environment(initial_time=6000)
     clock = SimClock(env)
     seen: list[float] = []
 
     def proc() -> simpy.events.ProcessGenerator:
-        yield env.timeout(0.012)
+        yield env.timeout(36)  # one 12 ms EGM sample
         seen.append(clock.now())
 
     env.process(proc())
     env.run()
-    assert seen == [pytest.approx(2.012)]
+    assert seen == [6036 / TICKS_PER_SECOND]
+    assert seen[0] == pytest.approx(2.012, abs=1e-15)
     assert clock.seconds_until(100.0) == 0.0
     assert clock.env is env
+
+
+def test_sim_clock_in_seconds_and_its_rate_is_checked() -> None:
+    env = simpy.Environment(initial_time=2.5)
+    assert SimClock(env, ticks_per_second=1).now() == 2.5
+    with pytest.raises(ConfigError, match="ticks_per_second must be > 0"):
+        SimClock(env, ticks_per_second=0)
+
+
+def test_sim_clock_of_a_realtime_environment_waits_in_wall_seconds() -> None:
+    env = simpy.rt.RealtimeEnvironment(initial_time=3000, factor=1 / 3000, strict=False)
+    clock = SimClock(env)
+    assert clock.now() == 1.0
+    assert clock.seconds_until(1.25) == pytest.approx(0.25)
+    assert clock.seconds_until(0.5) == 0.0
+    fast = simpy.rt.RealtimeEnvironment(initial_time=0, factor=1 / 30000, strict=False)
+    assert SimClock(fast).seconds_until(1.0) == pytest.approx(0.1)  # 10x real time
 
 
 @pytest.mark.wallclock

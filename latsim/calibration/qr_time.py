@@ -2,7 +2,7 @@
 
 The format is fixed-point seconds with six decimals (``'%.6f'``, microseconds), e.g.
 ``'1734567890.123456'`` for a wall-clock time or ``'12.345678'`` for a simulation time. The
-simulated monitor (:func:`latsim.sim.camera.qr_time_text`) writes exactly this format; a
+simulated monitor (:func:`latsim.plant.camera.qr_time_text`) writes exactly this format; a
 test checks that the two agree. Kept here, not imported from the simulator, so the
 calibration runs on recordings of a real cell without the simulation package.
 """

@@ -41,7 +41,7 @@ from latsim.metrics.signals import (
 )
 
 if TYPE_CHECKING:
-    from latsim.sim.trace import Trace
+    from latsim.trace import Trace
 
 METRIC_COLUMNS: Final[tuple[str, ...]] = (
     "task_duration_s",
@@ -126,7 +126,7 @@ def metrics_from_trace(
 ) -> RunMetrics:
     """The six metrics of one run over its task interval (see the module docstring).
 
-    :param trace: a trace from :func:`latsim.sim.trace.read_trace` (or any object with its
+    :param trace: a trace from :func:`latsim.trace.read_trace` (or any object with its
         ``stream(name)`` and ``metadata``).
     :param jerk_window: Savitzky-Golay window (samples) of the jerk filter.
     :raises DataError: for missing metadata keys or streams, or inconsistent times.

@@ -23,7 +23,7 @@ import pandas as pd
 from latsim.chunk import FloatArray
 from latsim.errors import DataError
 from latsim.metrics import METRIC_COLUMNS, SUMMARY_COLUMNS
-from latsim.sim.trace import Trace, read_trace
+from latsim.trace import Trace, read_trace
 
 SUMMARY_FILE: Final[str] = "summary.csv"
 RUNS_DIR: Final[str] = "runs"

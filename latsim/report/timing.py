@@ -29,7 +29,7 @@ from latsim.errors import DataError
 from latsim.report.figure_io import new_figure, report_style, save_png
 from latsim.report.labels import latency_label, strategy_colour, strategy_name
 from latsim.report.sweep_data import RunProgress
-from latsim.sim.trace import Trace, read_trace
+from latsim.trace import Trace, read_trace
 
 WINDOW_AFTER_ONSET_S: Final[float] = 4.5
 _LANES: Final[dict[str, float]] = {"observation": 2.0, "inference": 1.0, "chunk": 0.0}

@@ -1,7 +1,8 @@
 """Sensing: measurements, per-stream buffers, modality encoders and synchronisation.
 
 - :class:`Measurement` and :class:`StreamBuffer`: timestamped samples ordered by capture
-  time, queried by most-recent-at-or-before and linear interpolation.
+  time, queried by most-recent-at-or-before and linear interpolation; :class:`LazyFrame`:
+  a frame whose image is made (rendered, decoded) only when it is used.
 - Encoders: pose -> 9D, wrench -> 6D, image -> 600D HOG (paper, "Sensor integration");
   :func:`hog_descriptor` is the HOG itself, bit-for-bit :func:`skimage.feature.hog`.
 - :class:`ObservationLayout` and :func:`assemble_observation`: ``o_t`` at evaluation time
@@ -24,7 +25,7 @@ from latsim.sensing.encoders import (
 from latsim.sensing.grid_sync import DEMO_GRID_DT, GridSync, grid_times, synchronise_to_grid
 from latsim.sensing.hog import hog_descriptor
 from latsim.sensing.layout import PAPER_LAYOUT, Modality, ObservationLayout
-from latsim.sensing.measurement import Measurement
+from latsim.sensing.measurement import LazyFrame, Measurement, Sample
 from latsim.sensing.observation import (
     DEFAULT_ENCODERS,
     AssembledObservation,
@@ -43,9 +44,11 @@ __all__ = [
     "AssembledObservation",
     "Encoder",
     "GridSync",
+    "LazyFrame",
     "Measurement",
     "Modality",
     "ObservationLayout",
+    "Sample",
     "StreamBuffer",
     "assemble_observation",
     "encode_image_hog",

@@ -7,6 +7,12 @@ not the query time: the actions are relative to that pose, and the latency-aware
 stamps action ``i`` at ``t_obs + i*dt``, so ``t_obs`` must be the time at which the anchor
 pose was true. The other modalities may be older (the camera lags ~82 ms); their capture
 times are reported in :attr:`AssembledObservation.capture_times`.
+
+"Newest at or before the query time" is by capture time. A live runtime appends every
+measurement to its buffer when it is received, so there it is the newest measurement
+*received* by ``now``: the simulated cell delivers each stream's samples after their
+observation latency, and a real driver when they arrive. A modality may also be *fixed*:
+fed a constant vector instead of a stream (a camera that is switched off feeds zeros).
 """
 
 from __future__ import annotations
@@ -60,6 +66,8 @@ def assemble_observation(
     buffers: Mapping[str, StreamBuffer],
     layout: ObservationLayout = PAPER_LAYOUT,
     encoders: Mapping[str, Encoder] = DEFAULT_ENCODERS,
+    *,
+    fixed: Mapping[str, FloatArray] | None = None,
 ) -> AssembledObservation:
     """Assemble ``o_t`` from the newest measurement at or before *t* of every modality.
 
@@ -67,14 +75,24 @@ def assemble_observation(
     :param buffers: one stream buffer per modality, keyed by modality name.
     :param layout: modalities and their order; its anchor gives ``t_obs`` and ``x_obs``.
     :param encoders: encoder per modality name.
-    :raises ConfigError: a modality has no buffer or no encoder.
+    :param fixed: modalities fed a constant, already encoded vector instead of a stream
+        (e.g. zeros for a camera that is off); they need no buffer and have no capture
+        time. The anchor cannot be fixed.
+    :raises ConfigError: a modality has no buffer or no encoder, or the anchor is fixed.
     :raises DataError: a modality has no measurement at or before *t*, or encodes to the
         wrong length.
     """
     parts: dict[str, FloatArray] = {}
     capture_times: dict[str, float] = {}
+    if fixed and layout.anchor in fixed:
+        raise ConfigError(
+            f"observation anchor {layout.anchor!r} stamps t_obs and cannot be a fixed modality"
+        )
     for modality in layout.modalities:
         name = modality.name
+        if fixed and name in fixed:
+            parts[name] = fixed[name]
+            continue
         if name not in buffers or name not in encoders:
             raise ConfigError(
                 f"observation modality {name!r} needs a buffer and an encoder; buffers "

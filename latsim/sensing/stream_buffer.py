@@ -3,8 +3,12 @@
 A simulator appends about 10k samples per stream and episode and queries often, so the
 buffer stores times (and vector values) in numpy arrays that grow by doubling (amortised
 O(1) append) and answers every query by binary search (O(log n)). Image streams keep their
-frozen :class:`~latsim.sensing.measurement.Measurement` objects in a list instead, because
-preallocating room for hundreds of frames would waste memory.
+frozen :class:`~latsim.sensing.measurement.Measurement` objects (or
+:class:`~latsim.sensing.measurement.LazyFrame` objects, made on first use) in a list instead,
+because preallocating room for hundreds of frames would waste memory.
+
+A live runtime appends each measurement when it is received, so a buffer holds what has
+reached the workstation, and the newest sample at or before ``now`` is the newest received.
 
 Capture times must increase strictly: a sample at or before the last one raises
 :class:`~latsim.errors.TimeWentBackwards`. With ``keep_last`` the buffer retains only the
@@ -23,7 +27,7 @@ import numpy.typing as npt
 
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError, DataError, LatsimError, TimeWentBackwards
-from latsim.sensing.measurement import Measurement
+from latsim.sensing.measurement import LazyFrame, Measurement, Sample
 
 IntArray = npt.NDArray[np.int64]
 
@@ -76,7 +80,7 @@ class StreamBuffer:
         self._v: FloatArray | None = (
             np.empty((capacity, dim), dtype=np.float64) if dim is not None else None
         )
-        self._frames: list[Measurement | None] | None = [] if dim is None else None
+        self._frames: list[Sample | None] | None = [] if dim is None else None
         self._start = 0
         self._stop = 0
         self._dropped = 0
@@ -130,11 +134,14 @@ class StreamBuffer:
         """Vector dimension, or ``None`` for a frame stream."""
         return self._dim
 
-    def append(self, measurement: Measurement) -> None:
+    def append(self, measurement: Sample) -> None:
         """Append *measurement*; its capture time must be later than every earlier one.
 
+        :param measurement: a :class:`Measurement`, or for a frame stream also a
+            :class:`LazyFrame` (its image is not made here).
         :raises TimeWentBackwards: the capture time is at or before the last one.
-        :raises DataError: wrong stream name, shape or a non-finite value.
+        :raises DataError: wrong stream name, shape or a non-finite value, or a lazy frame
+            for a vector stream.
         """
         if measurement.stream != self.name:
             raise DataError(
@@ -142,6 +149,11 @@ class StreamBuffer:
                 f"of stream {measurement.stream!r}"
             )
         if self._frames is None:
+            if isinstance(measurement, LazyFrame):
+                raise DataError(
+                    f"StreamBuffer {self.name!r} is a vector stream; a LazyFrame belongs in a "
+                    "frame stream (StreamBuffer(name))"
+                )
             self.append_sample(measurement.t_capture, measurement.t_receive, measurement.value)
             return
         self._check_next_time(measurement.t_capture)
@@ -254,8 +266,9 @@ class StreamBuffer:
         self._require_samples()
         return float(self._t[self._stop - 1])
 
-    def measurement(self, position: int) -> Measurement:
-        """The retained sample at *position* (0 = oldest retained) as a :class:`Measurement`."""
+    def measurement(self, position: int) -> Sample:
+        """The retained sample at *position* (0 = oldest retained): a :class:`Measurement`
+        (or, in a frame stream, the :class:`LazyFrame` appended)."""
         n = len(self)
         if not -n <= position < n:
             raise DataError(
@@ -273,11 +286,11 @@ class StreamBuffer:
 
     # ------------------------------------------------------------------ querying
 
-    def latest(self) -> Measurement | None:
+    def latest(self) -> Sample | None:
         """The newest sample, or ``None`` when the buffer is empty."""
         return self.measurement(-1) if len(self) else None
 
-    def latest_at_or_before(self, t: float) -> Measurement | None:
+    def latest_at_or_before(self, t: float) -> Sample | None:
         """The newest sample captured at or before *t*, or ``None`` if there is none.
 
         :raises DataError: that sample was discarded (``keep_last``).

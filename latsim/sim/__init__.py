@@ -1,2 +1,3 @@
-"""The simulated cell: the plant (EGM controller model, anti-collision compliance, distal mass
-and lap-joint contact), its sensors and the SimPy model that drives them, on 3 kHz ticks."""
+"""The simulated cell in SimPy: processes that schedule the plant (:mod:`latsim.plant`) and
+the run loop (:mod:`latsim.runtime`), the simulated operator, inference delay and latency
+models, on 3 kHz ticks; in virtual time or, with ``simpy.rt``, in wall time."""

@@ -1,6 +1,6 @@
 """The simulated expert operator: a human who teleoperates the robot through a VR controller.
 
-The operator plans in the task frame (:mod:`latsim.sim.contact`: seated stud tip at the
+The operator plans in the task frame (:mod:`latsim.plant.contact`: seated stud tip at the
 origin, ``x`` along the slot towards the end wall, ``z`` up, notch floor ``z = 0``) and moves a
 virtual VR hand controller so that the paper's relative motion mapping
 (:class:`latsim.teleop.TeleopMapping`) turns the hand motion into the robot target it wants.
@@ -59,7 +59,7 @@ import numpy as np
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError, DataError, TimeWentBackwards
 from latsim.geometry import as_se3, check_rotation, se3_from_rp
-from latsim.sim.contact import TaskGeometry
+from latsim.plant.contact import TaskGeometry
 from latsim.teleop import TeleopSample, TranslationBasis
 from latsim.teleop.relative_motion import check_scale
 
@@ -67,7 +67,7 @@ Vec3 = tuple[float, float, float]
 """A Cartesian vector (x, y, z) in the task frame (m or N)."""
 
 SEAT_POSITION: Final[Vec3] = (0.0, 0.0, 0.0)
-"""The seated stud tip in the task frame (its origin, :mod:`latsim.sim.contact`)."""
+"""The seated stud tip in the task frame (its origin, :mod:`latsim.plant.contact`)."""
 
 RIM_CLEARANCE_M: Final[float] = 0.010
 """How far above the slot's rim the reach's via point lies (m): a visible margin (assumed)."""

@@ -3,7 +3,7 @@
 It has the :class:`latsim.policy.protocol.Policy` interface (``To = 1``, ``Tp = 16``,
 ``dt = 0.1 s`` by default), so every executor can run in the simulated cell without fitted
 demonstrations. The path is a polyline of waypoints in the task frame
-(:mod:`latsim.sim.contact`); :func:`insertion_path` builds the lap-joint one: above the notch
+(:mod:`latsim.plant.contact`); :func:`insertion_path` builds the lap-joint one: above the notch
 near its open end, down to a press depth below the floor, along ``+x`` to the seat (pressed
 down, and a little past the seat so that friction cannot hold the stud short of the wall).
 
@@ -30,9 +30,9 @@ import numpy.typing as npt
 
 from latsim.chunk import ActionChunk, FloatArray
 from latsim.errors import ConfigError, DataError
+from latsim.plant.contact import TaskGeometry
 from latsim.policy.observation import Observation
 from latsim.policy.protocol import latest_observation
-from latsim.sim.contact import TaskGeometry
 
 TIE_TOLERANCE_M: Final[float] = 1e-9
 """Closest-point distances within this (m) count as equal; the furthest along wins."""

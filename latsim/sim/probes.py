@@ -29,9 +29,12 @@ import numpy as np
 
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError
-from latsim.sim.camera import QRMonitor, UInt8Array, render_qr_monitor
-from latsim.sim.cell import Cell, RobotView
+from latsim.plant import Plant
+from latsim.plant.camera import QRMonitor, UInt8Array, render_qr_monitor
+from latsim.sim.cell import Cell, plant_params
+from latsim.sim.devices import CellPort, RobotView, spawn_generators
 from latsim.sim.scenario import Scenario
+from latsim.trace import TraceRecorder
 
 
 class RampDevice:
@@ -39,7 +42,7 @@ class RampDevice:
 
     The start pose is the robot's TCP at the first cycle the device sees, and ``t0`` is that
     cycle's time plus *start_after_s*. Every cycle's setpoint (the hold before, the ramp, the
-    hold after) is recorded in ``cell.trace`` stream ``"command"`` with ``t, x, y, z``.
+    hold after) is recorded in the cell's trace, stream ``"command"``, with ``t, x, y, z``.
 
     :param direction: direction of the ramp in the task frame (normalised here), 3 numbers.
     :param speed_m_per_s: constant speed of the ramp, > 0.
@@ -85,6 +88,7 @@ class RampDevice:
         self._start: FloatArray | None = None
         self._t0 = math.nan
         self._finished = False
+        self._trace: TraceRecorder | None = None
 
     @property
     def finished(self) -> bool:
@@ -103,13 +107,20 @@ class RampDevice:
         progress = min(max(now - self._t0, 0.0), self.duration_s)
         return np.asarray(self._start + self.direction * (self.speed_m_per_s * progress))
 
-    def on_cycle(self, cell: Cell, now: float, view: RobotView) -> FloatArray | None:
+    def attach(self, port: CellPort) -> None:
+        """Record the setpoints in the port's trace."""
+        self._trace = port.trace
+
+    def on_cycle(self, now: float, view: RobotView) -> FloatArray | None:
         """Send this cycle's ramp setpoint and record it."""
+        assert self._trace is not None, "RampDevice.on_cycle before attach"
         if self._start is None:
             self._start = np.array(view.tcp, dtype=np.float64)
             self._t0 = now + self.start_after_s
         target = self.setpoint(now)
-        cell.trace.add("command", now, x=float(target[0]), y=float(target[1]), z=float(target[2]))
+        self._trace.add(
+            "command", now, x=float(target[0]), y=float(target[1]), z=float(target[2])
+        )
         if now >= self._t0 + self.duration_s + self.hold_after_s - 1e-9:
             self._finished = True
         return target
@@ -172,15 +183,6 @@ class CameraProbeRun:
     refresh_phase_s: float
 
 
-class _Idle:
-    """A device that never commands (the camera probe only needs the cell's camera)."""
-
-    finished = True
-
-    def on_cycle(self, cell: Cell, now: float, view: RobotView) -> FloatArray | None:
-        return None
-
-
 def run_camera_latency_probe(
     scenario: Scenario,
     seed: int,
@@ -194,9 +196,10 @@ def run_camera_latency_probe(
 ) -> CameraProbeRun:
     """Film a QR clock monitor with the eye-in-hand camera at the start pose.
 
-    No SimPy run is needed: the camera captures frame ``j`` at ``j / frame_rate`` (the
-    cell's frame instants), the monitor shows the newest of its refresh instants at or
-    before it, and the frame is received ``scenario.camera.latency_s`` later. The monitor is
+    No SimPy run is needed, only the plant's camera: it captures frame ``j`` at
+    ``j / frame_rate`` (the cell's frame instants), the monitor shows the newest of its
+    refresh instants at or before it, and the frame is received ``scenario.camera.latency_s``
+    later. The monitor is
     square, *width_m* wide, centred on the optical axis at *distance_m* in front of the
     camera (in front of the held stud; 0.1 m at 0.15 m fills about 200 of the 240 rows).
 
@@ -214,15 +217,16 @@ def run_camera_latency_probe(
     if not (math.isfinite(start_s) and start_s >= 0.0):
         raise ConfigError(f"start_s must be finite and >= 0, got {start_s!r}")
     period = 1.0 / refresh_rate_hz
-    cell = Cell(scenario, seed, _Idle())
-    camera_rng = cell.rng["camera"]
+    rng = spawn_generators(seed)
+    plant = Plant(plant_params(scenario), ft_rng=rng["ft"], camera_rng=rng["camera"])
+    camera_rng = rng["camera"]
     if refresh_phase_s is None:
         phase = float(camera_rng.uniform(0.0, period))
     elif math.isfinite(refresh_phase_s):
         phase = float(refresh_phase_s)
     else:
         raise ConfigError(f"refresh_phase_s must be finite or None, got {refresh_phase_s!r}")
-    T_wc = cell.camera_pose(np.array(scenario.setup.start_tcp_m, dtype=np.float64))
+    T_wc = plant.camera_pose(np.array(scenario.setup.start_tcp_m, dtype=np.float64))
     monitor = QRMonitor.in_front_of(T_wc, distance_m, width_m)
     rate = scenario.camera.frame_rate_hz
     first = math.ceil(start_s * rate - 1e-9)
@@ -232,7 +236,7 @@ def run_camera_latency_probe(
     t_display = phase + refresh * period
     latency = scenario.camera.latency_s
     frames = tuple(
-        (float(tc + latency), render_qr_monitor(cell.renderer, T_wc, monitor, float(td)))
+        (float(tc + latency), render_qr_monitor(plant.renderer, T_wc, monitor, float(td)))
         for tc, td in zip(t_capture.tolist(), t_display.tolist(), strict=True)
     )
     return CameraProbeRun(

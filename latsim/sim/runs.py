@@ -1,12 +1,11 @@
 """Whole runs of the simulated cell: one rollout of a policy, one recorded demonstration.
 
-Both go through the same :class:`~latsim.sim.cell.Cell` (same controller, contact, sensing
-and trace); only the device answering EGM differs.
+Both go through the same :class:`~latsim.sim.cell.Cell` (same plant, sensing and trace);
+only the device answering EGM differs. A rollout may run in wall time (``realtime=True``).
 """
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -29,23 +28,20 @@ from latsim.data import (
 from latsim.errors import DataError
 from latsim.execution import ExecutorBase, Workspace, make_executor
 from latsim.geometry import project_pose9
+from latsim.plant import TOOL_QUATERNION
 from latsim.policy import Policy
 from latsim.provenance import KEY_LENGTH, code_version, differences
+from latsim.runtime import record_command
 from latsim.sensing import grid_times
-from latsim.sim.cell import (
-    TOOL_QUATERNION,
-    Cell,
-    ExecutorDevice,
-    RobotView,
-    RunOutcome,
-    record_command,
-    spawn_generators,
-)
+from latsim.sim.cell import Cell
+from latsim.sim.devices import CellPort, RobotView, RunOutcome, spawn_generators
+from latsim.sim.inference import ExecutorDevice
 from latsim.sim.keys import dataset_provenance, demo_parameters, demo_parameters_key
 from latsim.sim.operator import OperatorView, SimulatedOperator
+from latsim.sim.realtime import RealtimeMonitor, RealtimeReport, realtime_environment
 from latsim.sim.scenario import Scenario
-from latsim.sim.trace import write_trace
 from latsim.teleop import TeleopMapping
+from latsim.trace import TraceRecorder, write_trace
 
 
 class TeleopDevice:
@@ -56,14 +52,18 @@ class TeleopDevice:
         self.mapping = TeleopMapping()
         self._start = np.eye(4)
         self._start[:3, 3] = start
+        self._trace: TraceRecorder | None = None
 
     @property
     def finished(self) -> bool:
         return self.operator.done
 
-    def on_cycle(self, cell: Cell, now: float, view: RobotView) -> FloatArray | None:
-        snap = cell.snapshot
-        seen = OperatorView(now, view.tcp, snap.contacts > 0, snap.contact_force)
+    def attach(self, port: CellPort) -> None:
+        self._trace = port.trace
+
+    def on_cycle(self, now: float, view: RobotView) -> FloatArray | None:
+        assert self._trace is not None, "TeleopDevice.on_cycle before attach"
+        seen = OperatorView(now, view.tcp, view.contacts > 0, view.contact_force)
         sample = self.operator.sample(now, seen)
         held = self.mapping.last_target
         target = self.mapping.update(
@@ -72,18 +72,22 @@ class TeleopDevice:
         position = None if target is None else target[:3, 3]
         reason = "clutch-released" if position is None else "teleop"
         record_command(
-            cell, now, position, position is None, reason, phase=str(self.operator.phase)
+            self._trace, now, position, position is None, reason, phase=str(self.operator.phase)
         )
         return position
 
 
 @dataclass(frozen=True, slots=True)
 class RunResult:
-    """A finished run: how it ended, its trace and the facts that identify it."""
+    """A finished run: how it ended, its trace and the facts that identify it.
+
+    :param realtime: how a run in wall time kept pace (``None`` for virtual time).
+    """
 
     outcome: RunOutcome
     table: pd.DataFrame
     metadata: dict[str, Any] = field(default_factory=dict)
+    realtime: RealtimeReport | None = None
 
     def write(self, path: str | os.PathLike[str]) -> None:
         """Write the trace as one Parquet file (atomically)."""
@@ -116,9 +120,12 @@ def _finish_trace(cell: Cell, times: FloatArray, wrench: FloatArray) -> pd.DataF
         cell.trace.add(
             "wrench", t, t_receive=t + latency, fx=w[0], fy=w[1], fz=w[2], tx=w[3], ty=w[4], tz=w[5]
         )
-    for index in sorted(cell.rendered_frames):
-        t_capture = cell.frame_poses[index][0]
-        cell.trace.add("frame", t_capture, index=index, t_receive=t_capture + cell.camera_latency_s)
+    sensors = cell.sensors
+    for index in sorted(sensors.rendered_frames):
+        t_capture = sensors.shots[index].t_s
+        cell.trace.add(
+            "frame", t_capture, index=index, t_receive=t_capture + sensors.camera_latency_s
+        )
     return cell.trace.to_frame()
 
 
@@ -146,9 +153,15 @@ def run_rollout(
     *,
     latency_ms: float | None = None,
     render_camera: bool = True,
+    realtime: bool = False,
 ) -> RunResult:
     """One closed-loop rollout: *policy* under *strategy* at the scenario's inference latency
-    (or *latency_ms*), from the fixed start pose, until seated or the timeout."""
+    (or *latency_ms*), from the fixed start pose, until seated or the timeout.
+
+    :param realtime: run in wall time (:mod:`latsim.sim.realtime`): the same trace, paced
+        at one simulated second per wall second; the result reports the pacing and the
+        metadata records ``realtime_factor`` and ``late_cycles``.
+    """
     if latency_ms is not None:
         scenario = scenario.with_latency_ms(latency_ms)
     executor = make_rollout_executor(scenario, strategy)
@@ -158,17 +171,26 @@ def run_rollout(
         scenario.inference.model(),
         add_compute_time=scenario.inference.add_compute_time,
     )
-    cell = Cell(scenario, seed, device, render_camera=render_camera)
+    env = realtime_environment() if realtime else None
+    monitor = (
+        None if env is None else RealtimeMonitor(env, scenario.controller.sample_rate_s)
+    )
+    cell = Cell(scenario, seed, device, env=env, render_camera=render_camera, realtime=monitor)
     outcome = cell.run()
-    table = _finish_trace(cell, *cell.compensated_wrench_table())
+    report = None if monitor is None else monitor.report(outcome.end_s)
+    table = _finish_trace(cell, *cell.wrench_table())
+    extra: dict[str, Any] = {}
+    if report is not None:
+        extra = {"realtime_factor": report.factor, "late_cycles": report.late_cycles}
     metadata = _metadata(
         cell,
         "rollout",
         strategy=strategy,
         inference_latency_ms=scenario.inference.latency_ms,
         inferences=device.inferences,
+        **extra,
     )
-    return RunResult(outcome, table, metadata)
+    return RunResult(outcome, table, metadata, report)
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,7 +218,7 @@ def record_demo(scenario: Scenario, index: int) -> DemoResult:
     device = TeleopDevice(operator, start)
     cell = Cell(scenario, seed, device)
     outcome = cell.run()
-    wrench_t, wrench = cell.compensated_wrench_table()
+    wrench_t, wrench = cell.wrench_table()
     episode = _episode(cell, outcome, wrench_t, wrench)
     table = _finish_trace(cell, wrench_t, wrench)
     run = RunResult(
@@ -216,11 +238,11 @@ def record_demo(scenario: Scenario, index: int) -> DemoResult:
 
 def _episode(cell: Cell, outcome: RunOutcome, wrench_t: FloatArray, wrench: FloatArray) -> Episode:
     """The raw streams in the episode format; frames only where the 10 Hz grid uses them."""
-    cell.pose_stream.flush(math.inf)
-    pose_t = np.array(cell.pose_stream.times)
-    tcp = np.array(cell.pose_stream.values)
+    sensors = cell.sensors
+    pose_t = np.array(sensors.pose_times)
+    tcp = np.array(sensors.pose_values)
     pose7 = np.hstack([tcp, np.tile(TOOL_QUATERNION, (len(tcp), 1))])
-    frame_t = np.array([f[0] for f in cell.frame_poses])
+    frame_t = np.array([shot.t_s for shot in sensors.shots])
     # The synchroniser takes, per grid time, the newest frame at or before it; frame 0 is
     # kept too so the grid starts where it would with every frame on disk.
     dt = cell.scenario.policy.dt_s
@@ -228,7 +250,7 @@ def _episode(cell: Cell, outcome: RunOutcome, wrench_t: FloatArray, wrench: Floa
     grid = grid_times(start, min(pose_t[-1], wrench_t[-1]), dt)
     used = np.searchsorted(frame_t, grid + 1e-12, side="right") - 1
     indices = sorted({0, *used[used >= 0].tolist()})
-    images = [cell.frame_image(i) for i in indices]
+    images = [sensors.frame_image(i) for i in indices]
     latency = cell.scenario.streams
     return Episode(
         vectors={
@@ -237,7 +259,7 @@ def _episode(cell: Cell, outcome: RunOutcome, wrench_t: FloatArray, wrench: Floa
         },
         frames={
             "frames": FrameStream.from_images(
-                frame_t[indices], frame_t[indices] + cell.camera_latency_s, images
+                frame_t[indices], frame_t[indices] + sensors.camera_latency_s, images
             )
         },
         seed=cell.seed,

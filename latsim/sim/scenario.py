@@ -15,10 +15,10 @@ from typing import Literal
 
 from latsim.config import content_hash, load_scenario, param, section
 from latsim.errors import ConfigError
-from latsim.sim.camera import CameraParams
-from latsim.sim.contact import ContactParams, TaskGeometry
-from latsim.sim.controller import ControllerParams
-from latsim.sim.ft_sensor import FTSensorParams
+from latsim.plant.camera import CameraParams
+from latsim.plant.contact import ContactParams, TaskGeometry
+from latsim.plant.controller import ControllerParams
+from latsim.plant.ft_sensor import FTSensorParams
 from latsim.sim.latency import (
     EmpiricalLatency,
     FixedLatency,

@@ -36,8 +36,8 @@ from latsim.metrics import SUMMARY_COLUMNS, metrics_from_trace, metrics_row
 from latsim.policy import KNNPolicy
 from latsim.sim.runs import demo_name, record_demo, run_rollout
 from latsim.sim.scenario import Scenario, load
-from latsim.sim.trace import read_trace
 from latsim.sweep.plan import RunSpec, demo_specs, demos_key, policy_key, rollout_specs
+from latsim.trace import read_trace
 
 Progress = Callable[[int, int, RunSpec, dict[str, Any] | None], None]
 """Called after each run: (done so far, total, the run, its row or None if it was skipped)."""

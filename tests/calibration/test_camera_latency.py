@@ -19,7 +19,7 @@ from latsim.calibration import (
     parse_qr_time,
 )
 from latsim.errors import DataError
-from latsim.sim import camera as sim_camera
+from latsim.plant import camera as sim_camera
 from latsim.sim.probes import CameraProbeRun, run_camera_latency_probe
 from latsim.sim.scenario import load
 

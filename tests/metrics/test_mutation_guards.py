@@ -18,7 +18,7 @@ import pytest
 from latsim.metrics import compare_strategies
 from latsim.metrics.signals import motion_smoothness, tcp_jerk
 from latsim.metrics.trace_metrics import metrics_from_trace
-from latsim.sim.trace import Trace, TraceRecorder
+from latsim.trace import Trace, TraceRecorder
 
 PERIOD = 0.012
 ONSET_INDEX, COMPLETION_INDEX = 100, 400

@@ -18,7 +18,7 @@ from latsim.metrics.trace_metrics import (
     metrics_from_trace,
     metrics_row,
 )
-from latsim.sim.trace import Trace, TraceRecorder, read_trace
+from latsim.trace import Trace, TraceRecorder, read_trace
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 

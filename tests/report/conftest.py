@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from latsim.sim.trace import TraceRecorder, write_trace
+from latsim.trace import TraceRecorder, write_trace
 
 METRIC_ORDER = (
     "task_duration_s",

@@ -14,7 +14,7 @@ from latsim.report import build_report
 from latsim.sim.path_policy import PathPolicy
 from latsim.sim.runs import record_demo, run_rollout
 from latsim.sim.scenario import load
-from latsim.sim.trace import read_trace
+from latsim.trace import read_trace
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 

@@ -8,19 +8,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from latsim.data import list_episodes, read_episode
-from latsim.geometry import gravity_wrench_in_sensor
+from latsim.plant import FTSample, Plant
 from latsim.policy import KNNPolicy
 from latsim.provenance import code_version
-from latsim.sim.cell import Cell, ExecutorDevice
 from latsim.sim.keys import demo_parameters_key
 from latsim.sim.path_policy import PathPolicy
-from latsim.sim.runs import make_rollout_executor, record_demo, run_rollout
+from latsim.sim.runs import record_demo, run_rollout
 from latsim.sim.scenario import Scenario
-from latsim.sim.trace import read_trace
+from latsim.trace import read_trace
 
 
 def path_policy(scenario: Scenario) -> PathPolicy:
@@ -103,25 +100,6 @@ def test_a_timed_out_rollout_is_a_recorded_failure(smoke: Scenario) -> None:
     assert result.outcome.completion_s is None
 
 
-@settings(max_examples=25, deadline=None)
-@given(st.tuples(*[st.floats(-0.5, 0.5) for _ in range(3)]))
-def test_the_constant_gravity_wrench_is_the_papers_compensation_at_any_position(
-    smoke: Scenario, tcp: tuple[float, float, float]
-) -> None:
-    # The tool never rotates, so the cell subtracts one precomputed wrench; it must equal
-    # the paper's adjoint-based compensation at every TCP position.
-    device = ExecutorDevice(
-        make_rollout_executor(smoke, "lae"), path_policy(smoke), smoke.inference.model()
-    )
-    cell = Cell(smoke, 0, device)
-    ft = smoke.ft
-    expected = gravity_wrench_in_sensor(
-        ft.payload_mass_kg, ft.payload_com_m, cell.sensor_pose(np.array(tcp))
-    )
-    np.testing.assert_allclose(cell.gravity_in_sensor, expected, rtol=0, atol=1e-9)
-    assert abs(cell.gravity_in_sensor[2]) > 1.0  # the payload weighs something
-
-
 def test_reading_the_wrench_never_runs_the_plant_past_now(
     smoke: Scenario, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -133,15 +111,16 @@ def test_reading_the_wrench_never_runs_the_plant_past_now(
         inference=replace(smoke.inference, kind="normal", latency_ms=100.0, std_ms=7.0),
         setup=replace(smoke.setup, timeout_s=3.0),
     )
-    original = Cell._receive_wrench
+    original = Plant.read_ft
     checked = []
 
-    def receive(cell: Cell, now: float) -> None:
-        original(cell, now)
-        checked.append(now)
-        assert cell.controller.time_s <= now + 1e-12
+    def read_ft(plant: Plant, until_s: float, after_s: float) -> list[FTSample]:
+        samples = original(plant, until_s, after_s)
+        checked.append(until_s)
+        assert plant.time_s <= until_s + 1e-12
+        return samples
 
-    monkeypatch.setattr(Cell, "_receive_wrench", receive)
+    monkeypatch.setattr(Plant, "read_ft", read_ft)
     result = run_rollout(jittered, "lae", 0, path_policy(jittered))
     arrivals = stream(result.table, "inference")["t_arrival"].to_numpy()
     off_cycle = np.abs(arrivals / 0.004 - np.round(arrivals / 0.004)) > 1e-6

@@ -11,7 +11,7 @@ import pytest
 
 from latsim.errors import ConfigError, DataError, TimeWentBackwards
 from latsim.geometry import se3_from_rp
-from latsim.sim.contact import TaskGeometry
+from latsim.plant.contact import TaskGeometry
 from latsim.sim.operator import (
     DEFAULT_CONTROLLER_ORIGIN,
     OperatorParams,

@@ -10,9 +10,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from latsim.errors import ConfigError, DataError
+from latsim.plant.contact import TaskGeometry
 from latsim.policy.observation import Observation
 from latsim.policy.protocol import Policy
-from latsim.sim.contact import TaskGeometry
 from latsim.sim.path_policy import PathPolicy, insertion_path
 
 GEOMETRY = TaskGeometry()

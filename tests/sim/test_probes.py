@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from latsim.errors import ConfigError
-from latsim.sim.camera import qr_time_text
+from latsim.plant.camera import qr_time_text
 from latsim.sim.cell import Cell
 from latsim.sim.probes import RampDevice, run_camera_latency_probe, run_execution_latency_probe
 from latsim.sim.scenario import load

@@ -8,7 +8,7 @@ import pytest
 
 from latsim.cli import main
 from latsim.data import list_episodes
-from latsim.sim.trace import read_trace
+from latsim.trace import read_trace
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 

@@ -8,7 +8,7 @@ import pytest
 
 from latsim.errors import ConfigError, DataError
 from latsim.geometry.so3 import so3_exp
-from latsim.sim.camera import (
+from latsim.plant.camera import (
     Box,
     CameraParams,
     CameraRenderer,

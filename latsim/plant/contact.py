@@ -54,7 +54,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from latsim.errors import ConfigError, LatsimError, TimeWentBackwards
-from latsim.sim.ticks import TICK_S, floor_ticks, seconds_to_ticks, ticks_to_seconds
+from latsim.ticks import TICK_S, floor_ticks, seconds_to_ticks, ticks_to_seconds
 
 Vec3 = tuple[float, float, float]
 """A Cartesian vector (x, y, z) in the task frame."""

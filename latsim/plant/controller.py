@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from typing import Final, final
 
 from latsim.errors import ConfigError
-from latsim.sim.ticks import whole_multiple
+from latsim.ticks import whole_multiple
 
 Vec3 = tuple[float, float, float]
 """A Cartesian vector (x, y, z)."""

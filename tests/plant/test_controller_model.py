@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from latsim.errors import ConfigError
-from latsim.sim.controller import ControllerParams, EgmControllerModel, _flow
+from latsim.plant.controller import ControllerParams, EgmControllerModel, _flow
 
 H = 0.004
 PARAM_SETS = {"paper": ControllerParams.paper(), "factory": ControllerParams.factory()}

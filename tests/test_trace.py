@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from latsim.errors import DataError
-from latsim.sim.trace import TraceRecorder, read_trace, write_trace
+from latsim.trace import TraceRecorder, read_trace, write_trace
 
 
 def test_trace_round_trips_streams_and_metadata(tmp_path: Path) -> None:

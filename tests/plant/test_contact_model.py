@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from latsim.errors import ConfigError, LatsimError, TimeWentBackwards
-from latsim.sim.contact import (
+from latsim.plant.contact import (
     ContactModel,
     ContactParams,
     ContactPhase,
@@ -20,7 +20,7 @@ from latsim.sim.contact import (
     TaskGeometry,
     series_stiffness,
 )
-from latsim.sim.controller import ControllerParams, EgmControllerModel
+from latsim.plant.controller import ControllerParams, EgmControllerModel
 
 CYCLE = 0.004
 GEOMETRY = TaskGeometry()

@@ -14,7 +14,7 @@ from latsim.errors import ConfigError, DataError, LatsimError, TimeWentBackwards
 from latsim.geometry.gravity import compensate_gravity, gravity_wrench_in_sensor
 from latsim.geometry.se3 import se3_from_rp
 from latsim.geometry.so3 import so3_exp
-from latsim.sim.ft_sensor import FTSample, FTSensorModel, FTSensorParams
+from latsim.plant.ft_sensor import FTSample, FTSensorModel, FTSensorParams
 
 MASS = 10.0
 COM = (0.01, -0.02, 0.15)

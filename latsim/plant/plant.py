@@ -1,0 +1,266 @@
+"""The plant: the physical cell as one object, stepped in exact 4 ms controller cycles.
+
+:class:`Plant` composes the EGM controller model (:mod:`latsim.plant.controller`), the
+anti-collision unit with the distal mass and the lap-joint contact
+(:mod:`latsim.plant.contact`), the F/T sensor (:mod:`latsim.plant.ft_sensor`) and the
+eye-in-hand camera renderer (:mod:`latsim.plant.camera`). It knows nothing of SimPy, of
+sockets or of wall time: whoever drives it says which instant to advance to. The SimPy
+cell advances it lazily to whichever instant a process needs; a real-time virtual
+controller calls :meth:`Plant.step_cycle` once per controller cycle and reads
+:meth:`Plant.feedback`, nothing else.
+
+Time is integer ticks of 1/3000 s (:mod:`latsim.ticks`) inside; every time handed out is
+in seconds. Per controller cycle the plant steps the controller, adds the flange knot to
+the contact model, advances it and gives the F/T sensor the load of that cycle: the
+contact wrench flipped from the task frame into the sensor (tool) frame and the distal
+mass's acceleration. The tool never rotates, so the payload's weight in the sensor frame
+is one constant wrench (:attr:`Plant.gravity_in_sensor`) and the camera's pose relative to
+the TCP is one constant transform.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from latsim.chunk import FloatArray
+from latsim.geometry import gravity_wrench_in_sensor_batch
+from latsim.plant.camera import Box, CameraParams, CameraRenderer, UInt8Array, held_stud_box
+from latsim.plant.contact import ContactModel, ContactParams, ContactSnapshot, TaskGeometry
+from latsim.plant.controller import ControllerFeedback, ControllerParams, EgmControllerModel
+from latsim.plant.ft_sensor import FTSample, FTSensorModel, FTSensorParams
+from latsim.ticks import TICKS_PER_SECOND, floor_ticks, seconds_to_ticks, whole_multiple
+
+Vec3 = tuple[float, float, float]
+
+TOOL_ROTATION: FloatArray = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
+"""Tool frame in the task frame: tool z points down (the stud hangs below the flange)."""
+TOOL_QUATERNION = (0.0, 1.0, 0.0, 0.0)
+""":data:`TOOL_ROTATION` as a scalar-first unit quaternion (180 degrees about x)."""
+
+
+def look_at(eye: FloatArray, target: FloatArray, up: FloatArray) -> FloatArray:
+    """Camera pose ``T_wc`` (OpenCV axes: z forward, y down) at *eye* looking at *target*."""
+    z = target - eye
+    z = z / np.linalg.norm(z)
+    x = np.cross(z, up)
+    x = x / np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, z])
+    T[:3, 3] = eye
+    return T
+
+
+@dataclass(frozen=True, slots=True)
+class PlantParams:
+    """Everything the plant is built from (the scenario's cell sections and tool mounting).
+
+    :param start_tcp_m: TCP (stud tip) at time 0, at rest (task frame, m).
+    :param camera_offset_m: eye-in-hand camera position relative to the TCP (m).
+    :param camera_look_at_m: the point, relative to the TCP, the camera looks at (m).
+    """
+
+    controller: ControllerParams
+    task: TaskGeometry
+    contact: ContactParams
+    ft: FTSensorParams
+    camera: CameraParams
+    start_tcp_m: Vec3
+    camera_offset_m: Vec3
+    camera_look_at_m: Vec3
+
+
+@dataclass(frozen=True, slots=True)
+class CameraShot:
+    """What a frame is filmed from: enough to render it later, only if it is consumed.
+
+    :param t_s: capture time (s).
+    :param T_wc: camera pose in the world (4x4).
+    :param stud_position: the held stud's tip (m), which moves in the image.
+    """
+
+    t_s: float
+    T_wc: FloatArray
+    stud_position: FloatArray
+
+
+class Plant:
+    """The simulated cell's physics, advanced exactly to any instant on the tick grid.
+
+    :param params: the cell.
+    :param ft_rng: the F/T sensor's own generator (bias, noise, drift).
+    :param camera_rng: the camera's own generator (lighting jitter, pixel noise).
+    :raises ConfigError: a period (controller cycle, EGM sample, camera frame, F/T output)
+        is off the 3 kHz tick grid or the sample rate is not a whole number of cycles.
+    """
+
+    def __init__(
+        self, params: PlantParams, *, ft_rng: np.random.Generator, camera_rng: np.random.Generator
+    ) -> None:
+        self.params = params
+        ctl = params.controller
+        self.cycle_ticks = seconds_to_ticks(ctl.cycle_s, what="controller.cycle_s")
+        """Ticks per controller cycle (12: 4 ms)."""
+        self.sample_ticks = (
+            whole_multiple(ctl.sample_rate_s, ctl.cycle_s, what="controller.sample_rate_s")
+            * self.cycle_ticks
+        )
+        """Ticks per EGM sample (36: 12 ms): the controller reads a setpoint at each."""
+        self.frame_ticks = seconds_to_ticks(
+            1.0 / params.camera.frame_rate_hz, what="camera.frame_rate_hz"
+        )
+        """Ticks per camera frame (50: 60 Hz)."""
+        # the F/T model samples on the same tick grid: reject an output rate off it here
+        seconds_to_ticks(1.0 / params.ft.output_rate_hz, what="ft.output_rate_hz")
+
+        start = tuple(float(v) for v in params.start_tcp_m)
+        self.controller = EgmControllerModel(ctl, start)
+        self.contact = ContactModel(params.task, params.contact, start)
+        self.ft = FTSensorModel(params.ft, ft_rng)
+        self._sensor_height = params.task.sensor_above_tip_m
+        at_origin = self.sensor_pose(np.zeros(3))[np.newaxis]
+        payload_com = np.array(params.ft.payload_com_m, dtype=np.float64)
+        self.gravity_in_sensor: FloatArray = gravity_wrench_in_sensor_batch(
+            params.ft.payload_mass_kg, payload_com, at_origin
+        )[0]
+        """The payload's weight as the sensor reads it, the same at every TCP position."""
+        self.renderer = CameraRenderer(params.camera, self._scene(), camera_rng)
+        self._camera_in_tool = look_at(
+            np.array(params.camera_offset_m),
+            np.array(params.camera_look_at_m),
+            np.array([0.0, 0.0, 1.0]),
+        )
+        self._distal_mass = params.contact.distal_mass_kg
+        self._snapshot: ContactSnapshot | None = None
+
+    # -- geometry of the tool and the camera ------------------------------------------
+
+    def _scene(self) -> list[Box]:
+        wood = (90, 150, 195)
+        task = self.params.task
+        boxes = []
+        for x0, x1, y0, y1, z0, z1 in task.solids():
+            center = ((x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2)
+            boxes.append(Box(center, (x1 - x0, y1 - y0, z1 - z0), color=wood))
+        floor_z = -task.floor_thickness_m - 0.30
+        boxes.append(
+            Box((0.0, 0.0, floor_z - 0.01), (3.0, 3.0, 0.02), color=(70, 70, 70), layer=-1)
+        )
+        return boxes
+
+    def sensor_pose(self, tcp: FloatArray) -> FloatArray:
+        """``T_wf``: the F/T sensor frame (tool axes) above the TCP."""
+        T = np.eye(4)
+        T[:3, :3] = TOOL_ROTATION
+        T[:3, 3] = tcp + np.array([0.0, 0.0, self._sensor_height])
+        return T
+
+    def camera_pose(self, tcp: FloatArray) -> FloatArray:
+        """``T_wc`` of the eye-in-hand camera for a TCP position (orientation is constant)."""
+        T = self._camera_in_tool.copy()
+        T[:3, 3] += tcp
+        return T
+
+    # -- driving -------------------------------------------------------------------------
+
+    def set_setpoint(self, position: Sequence[float]) -> None:
+        """The newest position setpoint (m); the controller reads it at its next sample."""
+        self.controller.set_reference(position)
+
+    def advance_to_tick(self, tick: int) -> None:
+        """Advance controller, contact and F/T sensor through every cycle ending by *tick*."""
+        ctl, contact, ft = self.controller, self.contact, self.ft
+        target_cycle = tick // self.cycle_ticks
+        if ctl.cycle >= target_cycle:
+            return
+        mass = self._distal_mass
+        while ctl.cycle < target_cycle:
+            ctl.step_cycle()
+            t = ctl.time_s
+            contact.add_flange_knot(t, ctl.position)
+            contact.advance_to(t)
+            force, moment, inertial = contact.loads()
+            # task frame -> sensor (tool) frame: R^T v with R = diag(1, -1, -1)
+            wrench = (force[0], -force[1], -force[2], moment[0], -moment[1], -moment[2])
+            accel = (inertial[0] / mass, inertial[1] / mass, inertial[2] / mass)
+            ft.update(t, wrench, TOOL_ROTATION, accel)
+        self._snapshot = None
+
+    def advance_to(self, t_s: float) -> None:
+        """Advance through every controller cycle ending by time *t_s* (s)."""
+        self.advance_to_tick(floor_ticks(t_s, what="plant time"))
+
+    def step_cycle(self) -> None:
+        """Advance exactly one controller cycle (4 ms): what a virtual controller calls."""
+        self.advance_to_tick((self.controller.cycle + 1) * self.cycle_ticks)
+
+    # -- reading -------------------------------------------------------------------------
+
+    @property
+    def tick(self) -> int:
+        """Tick of the current state (the end of the last controller cycle)."""
+        return self.controller.cycle * self.cycle_ticks
+
+    @property
+    def time_s(self) -> float:
+        """Time of the current state (s)."""
+        return self.controller.time_s
+
+    @property
+    def position(self) -> Vec3:
+        """The TCP position of the current state (EGM feedback, m)."""
+        return self.controller.position
+
+    def feedback(self) -> ControllerFeedback:
+        """The controller's feedback message content at the current state."""
+        return self.controller.feedback()
+
+    @property
+    def snapshot(self) -> ContactSnapshot:
+        """Forces, phase and kinematics of the contact at the current state (built once per
+        state, when asked)."""
+        snap = self._snapshot
+        if snap is None:
+            snap = self._snapshot = self.contact.snapshot()
+        return snap
+
+    @property
+    def seated(self) -> bool:
+        """Whether the stud tip is within tolerance of its seat."""
+        return self.snapshot.seated
+
+    def read_ft(self, until_s: float, after_s: float) -> list[FTSample]:
+        """The F/T samples captured after *after_s* by the controller cycles completed by
+        *until_s* (the plant is advanced to *until_s*, never past it). A sample needs the
+        load of the cycle containing it, so one captured in the cycle still running at
+        *until_s* is returned by a later call."""
+        self.advance_to_tick(floor_ticks(until_s, what="wrench read time"))
+        return self.ft.samples_after(after_s)
+
+    def shoot(self, tick: int) -> CameraShot:
+        """Advance to *tick* and note what a frame captured then is filmed from (the plant
+        state of the last controller cycle)."""
+        self.advance_to_tick(tick)
+        tcp = np.array(self.controller.position)
+        return CameraShot(
+            tick / TICKS_PER_SECOND, self.camera_pose(tcp), np.array(self.snapshot.stud_position)
+        )
+
+    def render(self, shot: CameraShot) -> UInt8Array:
+        """Render the frame filmed from *shot* (draws the camera's noise)."""
+        T_stud = np.eye(4)
+        T_stud[:3, 3] = shot.stud_position
+        return self.renderer.render(shot.T_wc, (held_stud_box(T_stud),))
+
+
+__all__ = [
+    "TOOL_QUATERNION",
+    "TOOL_ROTATION",
+    "CameraShot",
+    "Plant",
+    "PlantParams",
+    "look_at",
+]

@@ -1,0 +1,175 @@
+"""The workstation's side of the simulated sensors: the runtime's measurement source.
+
+Every measurement reaches the workstation its stream's observation latency after capture
+and is stamped with its capture time (paper, "Sensor integration"):
+
+- pose: the EGM feedback of every cycle (captured by the cell's EGM loop), received
+  ``streams.proprio_s`` later, as ``(x, y, z, qw, qx, qy, qz)`` with the constant tool
+  orientation;
+- wrench: the F/T sensor's 60 Hz samples, read from the plant in one batch whenever the
+  runtime asks (never advancing the plant past ``now``), received ``streams.wrench_s``
+  later, gravity-compensated with the plant's constant payload wrench. A sample needs the
+  load of the cycle containing it, so one captured in the cycle still running at ``now``
+  is read at the next call; it can be visible by ``now`` only if the wrench latency is
+  shorter than one controller cycle (4 ms; the paper's cell has exactly 4 ms), and then it
+  arrives up to a cycle late;
+- image: the camera frames filmed by the cell's frame process (60 Hz), received
+  ``camera.latency_s`` later, as :class:`~latsim.sensing.LazyFrame` objects: a frame is
+  rendered only if an observation uses it.
+
+A delivery time within 1e-12 s after ``now`` counts as received (float error of capture
+plus latency), and a frame within 1e-9 frame periods.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping
+from functools import partial
+
+import numpy as np
+
+from latsim.chunk import FloatArray
+from latsim.errors import ConfigError
+from latsim.plant import TOOL_QUATERNION, CameraShot, Plant
+from latsim.plant.camera import UInt8Array
+from latsim.sensing import LazyFrame, StreamBuffer
+from latsim.ticks import TICKS_PER_SECOND
+
+Vec3 = tuple[float, float, float]
+
+_RECEIVED_TOLERANCE_S = 1e-12
+
+
+class SimulatedSensors:
+    """The delayed measurement streams of one simulated run.
+
+    :param plant: the plant the F/T samples and frames come from.
+    :param proprio_s: pose stream latency (s).
+    :param wrench_s: wrench stream latency (s).
+    :param camera_latency_s: camera latency (s).
+    :param camera: whether there is a frame stream.
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        proprio_s: float,
+        wrench_s: float,
+        camera_latency_s: float,
+        *,
+        camera: bool,
+    ) -> None:
+        self._plant = plant
+        self.proprio_s = proprio_s
+        self.wrench_s = wrench_s
+        self.camera_latency_s = camera_latency_s
+        self.camera = camera
+        self.pose_times: list[float] = []
+        """Capture times of every EGM feedback so far (s)."""
+        self.pose_values: list[Vec3] = []
+        """The TCP position of every EGM feedback so far (m)."""
+        self._poses_sent = 0
+        self._wrench_pending: deque[tuple[float, float, tuple[float, ...]]] = deque()
+        self._ft_read_until = -math.inf
+        self.shots: list[CameraShot] = []
+        """What every frame so far was filmed from, by frame index."""
+        self._frames_sent = 0
+        self._frame_s = plant.frame_ticks / TICKS_PER_SECOND
+        self._rendered: dict[int, None] = {}
+
+    # -- capture (called by the cell's processes) ---------------------------------------
+
+    def capture_pose(self, t: float, tcp: Vec3) -> None:
+        """The EGM feedback of the cycle at *t*."""
+        self.pose_times.append(t)
+        self.pose_values.append(tcp)
+
+    def capture_frame(self, tick: int) -> None:
+        """A camera frame instant: note what the frame is filmed from."""
+        self.shots.append(self._plant.shoot(tick))
+
+    # -- the runtime's port ------------------------------------------------------------
+
+    def receive(self, now: float, buffers: Mapping[str, StreamBuffer]) -> None:
+        """Append to each buffer what its stream has delivered by *now* (see the module)."""
+        for name, buffer in buffers.items():
+            if name == "pose":
+                self._receive_poses(now, buffer)
+            elif name == "wrench":
+                self._receive_wrenches(now, buffer)
+            elif name == "image" and self.camera:
+                self._receive_frames(now, buffer)
+            else:
+                streams = ["pose", "wrench", *(["image"] if self.camera else [])]
+                raise ConfigError(f"the simulated cell has streams {streams}, not {name!r}")
+
+    def _receive_poses(self, now: float, buffer: StreamBuffer) -> None:
+        times, values, latency = self.pose_times, self.pose_values, self.proprio_s
+        i, n = self._poses_sent, len(times)
+        limit = now + _RECEIVED_TOLERANCE_S
+        append = buffer.append_sample
+        while i < n and times[i] + latency <= limit:
+            t = times[i]
+            append(t, t + latency, (*values[i], *TOOL_QUATERNION))
+            i += 1
+        self._poses_sent = i
+
+    def _receive_wrenches(self, now: float, buffer: StreamBuffer) -> None:
+        samples = self._plant.read_ft(now, self._ft_read_until)
+        pending = self._wrench_pending
+        if samples:
+            latency = self.wrench_s
+            for sample in samples:
+                pending.append((sample.t_capture + latency, sample.t_capture, sample.wrench))
+            self._ft_read_until = samples[-1].t_capture
+        limit = now + _RECEIVED_TOLERANCE_S
+        gravity = self._plant.gravity_in_sensor
+        while pending and pending[0][0] <= limit:
+            t_receive, t_capture, wrench = pending.popleft()
+            buffer.append_sample(t_capture, t_receive, np.array(wrench) - gravity)
+
+    def latest_frame_index(self, now: float) -> int | None:
+        """The newest frame received by *now* (captured at or before now - camera latency)."""
+        t_capture = now - self.camera_latency_s
+        if t_capture < 0:
+            return None
+        index = min(math.floor(t_capture / self._frame_s + 1e-9), len(self.shots) - 1)
+        return index if index >= 0 else None
+
+    def _receive_frames(self, now: float, buffer: StreamBuffer) -> None:
+        index = self.latest_frame_index(now)
+        if index is None:
+            return
+        latency = self.camera_latency_s
+        for i in range(self._frames_sent, index + 1):
+            t = self.shots[i].t_s
+            buffer.append(LazyFrame("image", t, t + latency, partial(self._render, i)))
+        self._frames_sent = max(self._frames_sent, index + 1)
+
+    def _render(self, index: int) -> UInt8Array:
+        self._rendered[index] = None
+        return self.frame_image(index)
+
+    # -- what the run recorded ---------------------------------------------------------
+
+    def frame_image(self, index: int) -> UInt8Array:
+        """Render frame *index* from the camera pose it was captured at."""
+        return self._plant.render(self.shots[index])
+
+    @property
+    def rendered_frames(self) -> list[int]:
+        """Indices of the frames rendered for observations so far."""
+        return list(self._rendered)
+
+    def wrench_table(self) -> tuple[FloatArray, FloatArray]:
+        """Every F/T sample up to the plant's current state, gravity-compensated: capture
+        times and ``(n, 6)`` wrenches."""
+        samples = self._plant.ft.samples_after(-math.inf)
+        times = np.array([s.t_capture for s in samples])
+        raw = np.array([s.wrench for s in samples]).reshape(-1, 6)
+        return times, raw - self._plant.gravity_in_sensor
+
+
+__all__ = ["SimulatedSensors"]

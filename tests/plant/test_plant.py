@@ -1,0 +1,108 @@
+"""The composed plant without SimPy: stepping, F/T reads, the gravity wrench, frames."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from latsim.errors import ConfigError
+from latsim.geometry import gravity_wrench_in_sensor
+from latsim.plant import Plant, PlantParams
+from latsim.sim.cell import plant_params
+from latsim.sim.scenario import load
+
+PARAMS = plant_params(load(Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"))
+
+
+def make_plant(params: PlantParams = PARAMS, seed: int = 0) -> Plant:
+    ft, camera = np.random.default_rng(seed).spawn(2)
+    return Plant(params, ft_rng=ft, camera_rng=camera)
+
+
+def setpoint(k: int) -> list[float]:
+    """A setpoint path that descends, lands on the notch floor and slides (cycle k)."""
+    x0, y0, z0 = PARAMS.start_tcp_m
+    s = min(k / 400, 1.0)
+    return [x0 + 0.12 * s, y0, z0 - 0.27 * min(2 * s, 1.0)]
+
+
+def test_stepping_once_per_controller_cycle_equals_advancing_lazily() -> None:
+    # A virtual controller steps every 4 ms cycle; the SimPy cell advances only to the
+    # instants it needs. The physics, the F/T samples and the snapshots must not differ.
+    stepped, lazy = make_plant(), make_plant()
+    cycles_per_sample = stepped.sample_ticks // stepped.cycle_ticks
+    samples = 700
+    seen_stepped, seen_lazy = [], []
+    for k in range(samples):
+        for plant in (stepped, lazy):
+            plant.set_setpoint(setpoint(k))
+        for _ in range(cycles_per_sample):
+            stepped.step_cycle()
+        lazy.advance_to_tick((k + 1) * lazy.sample_ticks)
+        for plant, seen in ((stepped, seen_stepped), (lazy, seen_lazy)):
+            snap = plant.snapshot
+            seen.append((plant.tick, plant.position, snap.contact_force, snap.phase, snap.seated))
+    assert seen_stepped == seen_lazy
+    assert stepped.time_s == pytest.approx(samples * 0.012)
+    assert stepped.feedback().position == stepped.position
+    assert max(abs(f[2][2]) for f in seen_stepped) > 20.0  # it did land
+    end = stepped.time_s
+    ft_stepped = stepped.read_ft(end, -np.inf)
+    ft_lazy = lazy.read_ft(end, -np.inf)
+    assert [(s.t_capture, s.wrench) for s in ft_stepped] == [
+        (s.t_capture, s.wrench) for s in ft_lazy
+    ]
+    assert len(ft_stepped) == pytest.approx(60 * end, abs=2)
+
+
+def test_read_ft_advances_to_the_time_asked_and_no_further() -> None:
+    plant = make_plant()
+    plant.set_setpoint(setpoint(200))
+    first = plant.read_ft(0.11, -np.inf)
+    assert plant.time_s == pytest.approx(0.108, abs=1e-12)  # the 27 cycles done by 0.11 s
+    # the 60 Hz samples up to 0.108 s; the one at 0.1167 s needs cycles not yet run
+    assert [s.t_capture for s in first] == pytest.approx([k / 60 for k in range(7)])
+    assert plant.read_ft(0.109, first[-1].t_capture) == []
+    assert plant.time_s == pytest.approx(0.108, abs=1e-12)
+    later = plant.read_ft(0.2, first[-1].t_capture)
+    assert later[0].t_capture > first[-1].t_capture
+    assert plant.time_s <= 0.2 + 1e-12
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.tuples(*[st.floats(-0.5, 0.5) for _ in range(3)]))
+def test_the_constant_gravity_wrench_is_the_papers_compensation_at_any_position(
+    tcp: tuple[float, float, float],
+) -> None:
+    # The tool never rotates, so the plant subtracts one precomputed wrench; it must equal
+    # the paper's adjoint-based compensation at every TCP position.
+    plant = make_plant()
+    ft = PARAMS.ft
+    expected = gravity_wrench_in_sensor(
+        ft.payload_mass_kg, ft.payload_com_m, plant.sensor_pose(np.array(tcp))
+    )
+    np.testing.assert_allclose(plant.gravity_in_sensor, expected, rtol=0, atol=1e-9)
+    assert abs(plant.gravity_in_sensor[2]) > 1.0  # the payload weighs something
+
+
+def test_a_shot_renders_later_from_where_it_was_filmed() -> None:
+    plant, twin = make_plant(seed=3), make_plant(seed=3)
+    shot = plant.shoot(50)
+    assert shot.t_s == 50 / 3000
+    assert plant.tick == 48  # the state of the last controller cycle before the frame
+    np.testing.assert_array_equal(shot.T_wc[:3, 3], np.add(PARAMS.start_tcp_m, (-0.1, 0, 0.3)))
+    image = plant.render(shot)
+    assert image.shape == (240, 320, 3)
+    np.testing.assert_array_equal(image, twin.render(twin.shoot(50)))
+    assert not np.array_equal(image, plant.render(shot))  # each render draws new noise
+
+
+def test_periods_off_the_tick_grid_are_rejected_with_their_key() -> None:
+    camera = replace(PARAMS.camera, frame_rate_hz=70.0)
+    with pytest.raises(ConfigError, match=r"camera\.frame_rate_hz"):
+        make_plant(replace(PARAMS, camera=camera))
