@@ -89,6 +89,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="run a policy fitted on demos of other demo parameters than SCENARIO's "
         "(prints a warning)",
     )
+    rollout.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run in wall time (simpy.rt, one simulated second per second, not strict) and "
+        "print the real-time factor achieved and the EGM cycles processed late",
+    )
     rollout.set_defaults(handler=_rollout)
 
     sweep = commands.add_parser(
@@ -183,8 +189,7 @@ def _demos(args: argparse.Namespace) -> int:
 
 
 def _rollout(args: argparse.Namespace) -> int:
-    import time
-
+    from latsim.clock import WallClock
     from latsim.policy import POLICY_FILE, KNNPolicy, Policy
     from latsim.sim.path_policy import PathPolicy
     from latsim.sim.runs import check_policy_matches, run_rollout
@@ -210,7 +215,8 @@ def _rollout(args: argparse.Namespace) -> int:
         f" ms, seed {args.seed} ...",
         file=sys.stderr,
     )
-    started = time.perf_counter()
+    clock = WallClock()
+    started = clock.now()
     result = run_rollout(
         scenario,
         args.strategy,
@@ -218,6 +224,7 @@ def _rollout(args: argparse.Namespace) -> int:
         policy,
         latency_ms=args.latency_ms,
         render_camera=not args.no_camera,
+        realtime=args.realtime,
     )
     result.write(args.out)
     o = result.outcome
@@ -229,8 +236,10 @@ def _rollout(args: argparse.Namespace) -> int:
     )
     print(
         f"{state}: {duration}, {result.metadata['inferences']} inferences, "
-        f"simulated in {time.perf_counter() - started:.2f} s; trace in {args.out}"
+        f"simulated in {clock.now() - started:.2f} s; trace in {args.out}"
     )
+    if result.realtime is not None:
+        print(result.realtime.summary())
     return 0
 
 

@@ -8,6 +8,7 @@ import pytest
 from latsim.errors import ConfigError, DataError
 from latsim.sensing import (
     PAPER_LAYOUT,
+    LazyFrame,
     Measurement,
     Modality,
     ObservationLayout,
@@ -109,3 +110,35 @@ def test_missing_measurement_is_an_error() -> None:
         assemble_observation(0.01, buffers)  # the first frame is captured at 0.02
     with pytest.raises(ConfigError, match="buffer and an encoder"):
         assemble_observation(0.05, {"pose": buffers["pose"]})
+
+
+def test_a_fixed_modality_needs_no_stream_and_has_no_capture_time() -> None:
+    # The simulated cell without its camera feeds the policy a zero HOG.
+    buffers, _ = make_buffers()
+    zeros = np.zeros(600)
+    obs = assemble_observation(0.05, {"pose": buffers["pose"], "wrench": buffers["wrench"]},
+                               fixed={"image": zeros})
+    assert not obs.vector[15:].any()
+    assert set(obs.capture_times) == {"pose", "wrench"}
+    with_camera = assemble_observation(0.05, buffers)
+    np.testing.assert_array_equal(obs.vector[:15], with_camera.vector[:15])
+    with pytest.raises(DataError, match="600 dimensions"):
+        assemble_observation(0.05, buffers, fixed={"image": np.zeros(3)})
+    with pytest.raises(ConfigError, match=r"anchor 'pose'.*cannot be a fixed modality"):
+        assemble_observation(0.05, buffers, fixed={"pose": np.zeros(9)})
+
+
+def test_lazy_frames_are_rendered_only_for_the_frame_used() -> None:
+    buffers, frames = make_buffers()
+    rendered: list[int] = []
+
+    def make(k: int) -> np.ndarray:
+        rendered.append(k)
+        return frames[k]
+
+    lazy = StreamBuffer("camera")
+    for k in range(3):
+        lazy.append(LazyFrame("camera", 0.02 + k / 60, 0.102 + k / 60, lambda k=k: make(k)))
+    obs = assemble_observation(0.05, {**buffers, "image": lazy})
+    assert rendered == [1]
+    np.testing.assert_array_equal(obs.vector, assemble_observation(0.05, buffers).vector)

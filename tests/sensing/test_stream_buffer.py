@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 from latsim.errors import DataError, TimeWentBackwards
-from latsim.sensing import Measurement, StreamBuffer
+from latsim.sensing import LazyFrame, Measurement, StreamBuffer
 from latsim.sensing.stream_buffer import check_stream_times
 
 increments = st.floats(min_value=1e-3, max_value=1.0, allow_nan=False)
@@ -158,6 +158,44 @@ def test_frame_stream_holds_images_and_refuses_interpolation() -> None:
         m.value[0, 0, 0] = 3
     with pytest.raises(DataError, match="vector stream"):
         buffer.interpolate(0.01)
+
+
+def test_a_frame_stream_holds_lazy_frames_made_once_on_first_use() -> None:
+    made: list[int] = []
+
+    def make(k: int) -> np.ndarray:
+        made.append(k)
+        return np.full((4, 5), k, dtype=np.uint8)
+
+    buffer = StreamBuffer("camera", keep_last=4)
+    for k in range(6):
+        buffer.append(LazyFrame("camera", k / 60, k / 60 + 0.082, lambda k=k: make(k)))
+    assert made == []  # appending and querying make nothing
+    frame = buffer.latest_at_or_before(2.5 / 60)
+    assert isinstance(frame, LazyFrame)
+    assert not frame.made
+    assert made == []
+    assert int(frame.value[0, 0]) == 2
+    assert frame.value is frame.value  # made once
+    assert made == [2]
+    assert frame.made
+    with pytest.raises(ValueError, match="read-only"):
+        frame.value[0, 0] = 3
+    assert buffer.latest() is buffer.measurement(-1)
+    assert buffer.discarded == 2
+    with pytest.raises(DataError, match="vector stream"):
+        StreamBuffer("pose", 3).append(LazyFrame("pose", 0.0, 0.0, lambda: np.zeros(3)))
+    with pytest.raises(TimeWentBackwards):
+        buffer.append(LazyFrame("camera", 0.05, 0.1, lambda: np.zeros((4, 5), np.uint8)))
+
+
+def test_a_lazy_frame_checks_its_times_and_its_image() -> None:
+    with pytest.raises(DataError, match="received at or after its capture"):
+        LazyFrame("camera", 1.0, 0.5, lambda: np.zeros(1))
+    with pytest.raises(DataError, match="finite times"):
+        LazyFrame("camera", float("nan"), 0.5, lambda: np.zeros(1))
+    with pytest.raises(DataError, match="numeric, non-empty image"):
+        _ = LazyFrame("camera", 0.0, 0.1, lambda: np.array([object()])).value
 
 
 def test_growth_keeps_every_sample() -> None:
