@@ -191,6 +191,72 @@ class StreamBuffer:
         self._v[self._stop - 1] = v
         self._retain()
 
+    def extend(
+        self, t_capture: npt.ArrayLike, t_receive: npt.ArrayLike, values: npt.ArrayLike
+    ) -> None:
+        """Append samples in bulk: the same as :meth:`append_sample` row by row, checked at
+        once (a batch of received samples costs a few numpy calls, not a loop of them).
+
+        Nothing is appended if any row is wrong.
+
+        :param t_capture: capture times (s), shape ``(n,)``, strictly increasing and later
+            than every earlier sample.
+        :param t_receive: receive times (s), shape ``(n,)``, each ``>= t_capture``.
+        :param values: samples, shape ``(n, dim)``; a vector stream only.
+        :raises TimeWentBackwards: a capture time is not later than the one before it.
+        :raises DataError: wrong shapes, non-finite values or times, a receive time before
+            its capture, or a frame stream.
+        """
+        if self._v is None:
+            raise DataError(
+                f"stream {self.name!r} holds frames; extend needs a vector stream "
+                "(StreamBuffer(name, dim)), append frames one by one"
+            )
+        t = np.asarray(t_capture, dtype=np.float64)
+        r = np.asarray(t_receive, dtype=np.float64)
+        v = np.asarray(values, dtype=np.float64)
+        n = t.shape[0] if t.ndim == 1 else -1
+        if n == 0 and r.size == 0 and v.size == 0:
+            return
+        if n < 0 or r.shape != t.shape or v.shape != (n, self._dim):
+            raise DataError(
+                f"stream {self.name!r}: extend expected t_capture (n,), t_receive (n,) and "
+                f"values (n, {self._dim}), got {t.shape}, {r.shape} and {v.shape}"
+            )
+        check_stream_times(self.name, t, r)
+        if not t[0] > self._last_time:
+            self._check_next_time(float(t[0]))
+        if not np.isfinite(v).all():
+            row = int(np.argwhere(~np.isfinite(v))[0, 0])
+            raise DataError(f"stream {self.name!r}: expected finite values, got {v[row]}")
+        self._reserve(n)
+        start, stop = self._stop, self._stop + n
+        self._t[start:stop] = t
+        self._r[start:stop] = r
+        self._v[start:stop] = v
+        self._stop = stop
+        self._last_time = float(t[-1])
+        if self._keep_last is not None and stop - self._start > self._keep_last:
+            excess = stop - self._start - self._keep_last
+            self._start += excess
+            self._dropped += excess
+
+    def _reserve(self, n: int) -> None:
+        """Room for *n* more samples after the last (compacting, or doubling as needed)."""
+        capacity = self._t.shape[0]
+        if self._stop + n <= capacity:
+            return
+        start, stop = self._start, self._stop
+        count = stop - start
+        new_capacity = capacity
+        while 2 * (count + n) > new_capacity:
+            new_capacity *= 2
+        self._t = _moved(self._t, start, stop, new_capacity)
+        self._r = _moved(self._r, start, stop, new_capacity)
+        assert self._v is not None
+        self._v = _moved(self._v, start, stop, new_capacity)
+        self._start, self._stop = 0, count
+
     def _check_next_time(self, t: float) -> None:
         if not math.isfinite(t):
             raise DataError(f"stream {self.name!r}: expected a finite capture time, got {t!r}")
@@ -422,15 +488,16 @@ def check_stream_times(
     :raises DataError: on a non-finite time or a receive time before its capture time.
     """
     t, r = t_capture, t_receive
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(r))):
+    # array methods rather than np.all/np.any: the same answers without their dispatch
+    if not (np.isfinite(t).all() and np.isfinite(r).all()):
         raise DataError(f"stream {stream!r}: expected finite capture and receive times")
-    if t.shape[0] > 1 and not np.all(np.diff(t) > 0.0):
+    if t.shape[0] > 1 and not (np.diff(t) > 0.0).all():
         k = int(np.argmin(np.diff(t) > 0.0))
         raise out_of_order(
             f"stream {stream!r}: capture times must increase strictly, got t_capture[{k + 1}]"
             f"={float(t[k + 1])!r} after t_capture[{k}]={float(t[k])!r}"
         )
-    if np.any(r < t):
+    if (r < t).any():
         k = int(np.argmax(r < t))
         raise DataError(
             f"stream {stream!r}: expected t_receive >= t_capture, row {k} has "

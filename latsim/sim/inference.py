@@ -79,7 +79,9 @@ class ExecutorDevice:
         )
 
     def on_cycle(self, now: float, view: RobotView) -> FloatArray | None:
-        cycle = self.runtime.on_cycle(now)
+        runtime = self._runtime
+        assert runtime is not None, "ExecutorDevice.on_cycle before attach"
+        cycle = runtime.on_cycle(now)
         if cycle.inference is not None:
             self._start(cycle.inference)
         target = cycle.command.target

@@ -106,15 +106,16 @@ class SimulatedSensors:
                 raise ConfigError(f"the simulated cell has streams {streams}, not {name!r}")
 
     def _receive_poses(self, now: float, buffer: StreamBuffer) -> None:
-        times, values, latency = self.pose_times, self.pose_values, self.proprio_s
-        i, n = self._poses_sent, len(times)
-        limit = now + _RECEIVED_TOLERANCE_S
-        append = buffer.append_sample
-        while i < n and times[i] + latency <= limit:
-            t = times[i]
-            append(t, t + latency, (*values[i], *TOOL_QUATERNION))
-            i += 1
-        self._poses_sent = i
+        times, latency = self.pose_times, self.proprio_s
+        first = last = self._poses_sent
+        limit, count = now + _RECEIVED_TOLERANCE_S, len(times)
+        while last < count and times[last] + latency <= limit:
+            last += 1
+        if last > first:
+            captured = times[first:last]
+            rows = [(*tcp, *TOOL_QUATERNION) for tcp in self.pose_values[first:last]]
+            buffer.extend(captured, [t + latency for t in captured], rows)
+            self._poses_sent = last
 
     def _receive_wrenches(self, now: float, buffer: StreamBuffer) -> None:
         samples = self._plant.read_ft(now, self._ft_read_until)
@@ -125,10 +126,15 @@ class SimulatedSensors:
                 pending.append((sample.t_capture + latency, sample.t_capture, sample.wrench))
             self._ft_read_until = samples[-1].t_capture
         limit = now + _RECEIVED_TOLERANCE_S
-        gravity = self._plant.gravity_in_sensor
+        received = []
         while pending and pending[0][0] <= limit:
-            t_receive, t_capture, wrench = pending.popleft()
-            buffer.append_sample(t_capture, t_receive, np.array(wrench) - gravity)
+            received.append(pending.popleft())
+        if received:
+            buffer.extend(
+                [t_capture for _, t_capture, _ in received],
+                [t_receive for t_receive, _, _ in received],
+                np.array([wrench for _, _, wrench in received]) - self._plant.gravity_in_sensor,
+            )
 
     def latest_frame_index(self, now: float) -> int | None:
         """The newest frame received by *now* (captured at or before now - camera latency)."""

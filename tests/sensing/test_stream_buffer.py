@@ -198,6 +198,49 @@ def test_a_lazy_frame_checks_its_times_and_its_image() -> None:
         _ = LazyFrame("camera", 0.0, 0.1, lambda: np.array([object()])).value
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    batches=st.lists(st.integers(min_value=0, max_value=9), min_size=1, max_size=12),
+    keep=st.one_of(st.none(), st.integers(min_value=1, max_value=7)),
+    capacity=st.integers(min_value=1, max_value=5),
+)
+def test_extend_is_append_sample_row_by_row(
+    batches: list[int], keep: int | None, capacity: int
+) -> None:
+    bulk = StreamBuffer("s", 2, keep_last=keep, capacity=capacity)
+    one = StreamBuffer("s", 2, keep_last=keep, capacity=capacity)
+    k = 0
+    for n in batches:
+        t = [0.012 * (k + i) for i in range(n)]
+        r = [x + 0.008 for x in t]
+        v = [[0.1 * (k + i), -1.0 * (k + i)] for i in range(n)]
+        bulk.extend(t, r, v)
+        for row in zip(t, r, v, strict=True):
+            one.append_sample(*row)
+        k += n
+        assert bulk.times.tolist() == one.times.tolist()
+        assert bulk.receive_times.tolist() == one.receive_times.tolist()
+        assert bulk.values.tolist() == one.values.tolist()
+        assert bulk.discarded == one.discarded
+
+
+def test_extend_appends_nothing_when_a_row_is_wrong() -> None:
+    buffer = StreamBuffer("s", 1)
+    buffer.extend([0.0, 1.0], [0.0, 1.0], [[0.0], [1.0]])
+    for t, r, v, error, message in [
+        ([2.0, 2.0], [2.0, 2.0], [[0.0], [0.0]], TimeWentBackwards, "increase strictly"),
+        ([0.5, 3.0], [0.5, 3.0], [[0.0], [0.0]], TimeWentBackwards, "after 1.0"),
+        ([2.0, 3.0], [2.0, 2.5], [[0.0], [0.0]], DataError, "t_receive >= t_capture"),
+        ([2.0, 3.0], [2.0, 3.0], [[0.0], [math.inf]], DataError, "finite values"),
+        ([2.0, 3.0], [2.0, 3.0], [[0.0, 1.0], [0.0, 1.0]], DataError, r"values \(n, 1\)"),
+    ]:
+        with pytest.raises(error, match=message):
+            buffer.extend(t, r, v)
+        assert buffer.times.tolist() == [0.0, 1.0]
+    with pytest.raises(DataError, match="append frames one by one"):
+        StreamBuffer("camera").extend([0.0], [0.0], [[0.0]])
+
+
 def test_growth_keeps_every_sample() -> None:
     buffer = StreamBuffer("pose", 3, capacity=2)
     for k in range(10_000):
