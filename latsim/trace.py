@@ -1,4 +1,8 @@
-"""Traces: every stream of one simulated run, with timestamps, as one Parquet table.
+"""Traces: every stream of one run, with timestamps, as one Parquet table.
+
+Written by the simulated cell and by the run loop (:mod:`latsim.runtime`), read by the
+metrics, the reports, the calibration and the EGM runner: this module needs neither the
+simulator nor the plant.
 
 A trace is a union ("long") table: each row belongs to one ``stream`` and carries the time
 ``t`` (s) plus the columns that stream defines; columns a stream does not use are null.
