@@ -3,8 +3,12 @@
 A simulator appends about 10k samples per stream and episode and queries often, so the
 buffer stores times (and vector values) in numpy arrays that grow by doubling (amortised
 O(1) append) and answers every query by binary search (O(log n)). Image streams keep their
-frozen :class:`~latsim.sensing.measurement.Measurement` objects in a list instead, because
-preallocating room for hundreds of frames would waste memory.
+frozen :class:`~latsim.sensing.measurement.Measurement` objects (or
+:class:`~latsim.sensing.measurement.LazyFrame` objects, made on first use) in a list instead,
+because preallocating room for hundreds of frames would waste memory.
+
+A live runtime appends each measurement when it is received, so a buffer holds what has
+reached the workstation, and the newest sample at or before ``now`` is the newest received.
 
 Capture times must increase strictly: a sample at or before the last one raises
 :class:`~latsim.errors.TimeWentBackwards`. With ``keep_last`` the buffer retains only the
@@ -23,7 +27,7 @@ import numpy.typing as npt
 
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError, DataError, LatsimError, TimeWentBackwards
-from latsim.sensing.measurement import Measurement
+from latsim.sensing.measurement import LazyFrame, Measurement, Sample
 
 IntArray = npt.NDArray[np.int64]
 
@@ -76,7 +80,7 @@ class StreamBuffer:
         self._v: FloatArray | None = (
             np.empty((capacity, dim), dtype=np.float64) if dim is not None else None
         )
-        self._frames: list[Measurement | None] | None = [] if dim is None else None
+        self._frames: list[Sample | None] | None = [] if dim is None else None
         self._start = 0
         self._stop = 0
         self._dropped = 0
@@ -130,11 +134,14 @@ class StreamBuffer:
         """Vector dimension, or ``None`` for a frame stream."""
         return self._dim
 
-    def append(self, measurement: Measurement) -> None:
+    def append(self, measurement: Sample) -> None:
         """Append *measurement*; its capture time must be later than every earlier one.
 
+        :param measurement: a :class:`Measurement`, or for a frame stream also a
+            :class:`LazyFrame` (its image is not made here).
         :raises TimeWentBackwards: the capture time is at or before the last one.
-        :raises DataError: wrong stream name, shape or a non-finite value.
+        :raises DataError: wrong stream name, shape or a non-finite value, or a lazy frame
+            for a vector stream.
         """
         if measurement.stream != self.name:
             raise DataError(
@@ -142,6 +149,11 @@ class StreamBuffer:
                 f"of stream {measurement.stream!r}"
             )
         if self._frames is None:
+            if isinstance(measurement, LazyFrame):
+                raise DataError(
+                    f"StreamBuffer {self.name!r} is a vector stream; a LazyFrame belongs in a "
+                    "frame stream (StreamBuffer(name))"
+                )
             self.append_sample(measurement.t_capture, measurement.t_receive, measurement.value)
             return
         self._check_next_time(measurement.t_capture)
@@ -178,6 +190,72 @@ class StreamBuffer:
         assert self._v is not None
         self._v[self._stop - 1] = v
         self._retain()
+
+    def extend(
+        self, t_capture: npt.ArrayLike, t_receive: npt.ArrayLike, values: npt.ArrayLike
+    ) -> None:
+        """Append samples in bulk: the same as :meth:`append_sample` row by row, checked at
+        once (a batch of received samples costs a few numpy calls, not a loop of them).
+
+        Nothing is appended if any row is wrong.
+
+        :param t_capture: capture times (s), shape ``(n,)``, strictly increasing and later
+            than every earlier sample.
+        :param t_receive: receive times (s), shape ``(n,)``, each ``>= t_capture``.
+        :param values: samples, shape ``(n, dim)``; a vector stream only.
+        :raises TimeWentBackwards: a capture time is not later than the one before it.
+        :raises DataError: wrong shapes, non-finite values or times, a receive time before
+            its capture, or a frame stream.
+        """
+        if self._v is None:
+            raise DataError(
+                f"stream {self.name!r} holds frames; extend needs a vector stream "
+                "(StreamBuffer(name, dim)), append frames one by one"
+            )
+        t = np.asarray(t_capture, dtype=np.float64)
+        r = np.asarray(t_receive, dtype=np.float64)
+        v = np.asarray(values, dtype=np.float64)
+        n = t.shape[0] if t.ndim == 1 else -1
+        if n == 0 and r.size == 0 and v.size == 0:
+            return
+        if n < 0 or r.shape != t.shape or v.shape != (n, self._dim):
+            raise DataError(
+                f"stream {self.name!r}: extend expected t_capture (n,), t_receive (n,) and "
+                f"values (n, {self._dim}), got {t.shape}, {r.shape} and {v.shape}"
+            )
+        check_stream_times(self.name, t, r)
+        if not t[0] > self._last_time:
+            self._check_next_time(float(t[0]))
+        if not np.isfinite(v).all():
+            row = int(np.argwhere(~np.isfinite(v))[0, 0])
+            raise DataError(f"stream {self.name!r}: expected finite values, got {v[row]}")
+        self._reserve(n)
+        start, stop = self._stop, self._stop + n
+        self._t[start:stop] = t
+        self._r[start:stop] = r
+        self._v[start:stop] = v
+        self._stop = stop
+        self._last_time = float(t[-1])
+        if self._keep_last is not None and stop - self._start > self._keep_last:
+            excess = stop - self._start - self._keep_last
+            self._start += excess
+            self._dropped += excess
+
+    def _reserve(self, n: int) -> None:
+        """Room for *n* more samples after the last (compacting, or doubling as needed)."""
+        capacity = self._t.shape[0]
+        if self._stop + n <= capacity:
+            return
+        start, stop = self._start, self._stop
+        count = stop - start
+        new_capacity = capacity
+        while 2 * (count + n) > new_capacity:
+            new_capacity *= 2
+        self._t = _moved(self._t, start, stop, new_capacity)
+        self._r = _moved(self._r, start, stop, new_capacity)
+        assert self._v is not None
+        self._v = _moved(self._v, start, stop, new_capacity)
+        self._start, self._stop = 0, count
 
     def _check_next_time(self, t: float) -> None:
         if not math.isfinite(t):
@@ -254,8 +332,9 @@ class StreamBuffer:
         self._require_samples()
         return float(self._t[self._stop - 1])
 
-    def measurement(self, position: int) -> Measurement:
-        """The retained sample at *position* (0 = oldest retained) as a :class:`Measurement`."""
+    def measurement(self, position: int) -> Sample:
+        """The retained sample at *position* (0 = oldest retained): a :class:`Measurement`
+        (or, in a frame stream, the :class:`LazyFrame` appended)."""
         n = len(self)
         if not -n <= position < n:
             raise DataError(
@@ -273,11 +352,11 @@ class StreamBuffer:
 
     # ------------------------------------------------------------------ querying
 
-    def latest(self) -> Measurement | None:
+    def latest(self) -> Sample | None:
         """The newest sample, or ``None`` when the buffer is empty."""
         return self.measurement(-1) if len(self) else None
 
-    def latest_at_or_before(self, t: float) -> Measurement | None:
+    def latest_at_or_before(self, t: float) -> Sample | None:
         """The newest sample captured at or before *t*, or ``None`` if there is none.
 
         :raises DataError: that sample was discarded (``keep_last``).
@@ -409,15 +488,16 @@ def check_stream_times(
     :raises DataError: on a non-finite time or a receive time before its capture time.
     """
     t, r = t_capture, t_receive
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(r))):
+    # array methods rather than np.all/np.any: the same answers without their dispatch
+    if not (np.isfinite(t).all() and np.isfinite(r).all()):
         raise DataError(f"stream {stream!r}: expected finite capture and receive times")
-    if t.shape[0] > 1 and not np.all(np.diff(t) > 0.0):
+    if t.shape[0] > 1 and not (np.diff(t) > 0.0).all():
         k = int(np.argmin(np.diff(t) > 0.0))
         raise out_of_order(
             f"stream {stream!r}: capture times must increase strictly, got t_capture[{k + 1}]"
             f"={float(t[k + 1])!r} after t_capture[{k}]={float(t[k])!r}"
         )
-    if np.any(r < t):
+    if (r < t).any():
         k = int(np.argmax(r < t))
         raise DataError(
             f"stream {stream!r}: expected t_receive >= t_capture, row {k} has "

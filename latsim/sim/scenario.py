@@ -19,11 +19,11 @@ from latsim.config import Problem, content_hash, load_scenario, param, section
 from latsim.data import ACTION_HORIZON, DemoProcessing
 from latsim.errors import ConfigError
 from latsim.execution import strategy_names
+from latsim.plant.camera import CameraParams
+from latsim.plant.contact import ContactParams, TaskGeometry
+from latsim.plant.controller import ControllerParams
+from latsim.plant.ft_sensor import FTSensorParams
 from latsim.sensing import DEMO_GRID_DT
-from latsim.sim.camera import CameraParams
-from latsim.sim.contact import ContactParams, TaskGeometry
-from latsim.sim.controller import ControllerParams
-from latsim.sim.ft_sensor import FTSensorParams
 from latsim.sim.latency import (
     FixedLatency,
     LatencyModel,

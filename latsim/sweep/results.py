@@ -30,8 +30,8 @@ from latsim.policy import ARRAYS_FILE, POLICY_FILE
 from latsim.provenance import code_version, files_digest
 from latsim.sim.keys import demo_key, demos_key, policy_key, rollout_key
 from latsim.sim.scenario import Scenario
-from latsim.sim.trace import METADATA_KEY
 from latsim.sweep.plan import RunSpec
+from latsim.trace import METADATA_KEY
 
 __all__ = [
     "RUN_KEY",

@@ -56,7 +56,6 @@ from latsim.provenance import code_version
 from latsim.sim.keys import dataset_provenance
 from latsim.sim.runs import demo_name, record_demo, run_rollout
 from latsim.sim.scenario import Scenario, load
-from latsim.sim.trace import read_trace, write_trace
 from latsim.sweep.plan import (
     RunSpec,
     demo_specs,
@@ -74,6 +73,7 @@ from latsim.sweep.results import (
     policy_sha256,
     run_provenance,
 )
+from latsim.trace import read_trace, write_trace
 
 Progress = Callable[[int, int, RunSpec, dict[str, Any] | None], None]
 """Called after each run: (done so far, total, the run, its row or None if it was skipped)."""

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 from latsim.errors import DataError, TimeWentBackwards
-from latsim.sensing import Measurement, StreamBuffer
+from latsim.sensing import LazyFrame, Measurement, StreamBuffer
 from latsim.sensing.stream_buffer import check_stream_times
 
 increments = st.floats(min_value=1e-3, max_value=1.0, allow_nan=False)
@@ -158,6 +158,87 @@ def test_frame_stream_holds_images_and_refuses_interpolation() -> None:
         m.value[0, 0, 0] = 3
     with pytest.raises(DataError, match="vector stream"):
         buffer.interpolate(0.01)
+
+
+def test_a_frame_stream_holds_lazy_frames_made_once_on_first_use() -> None:
+    made: list[int] = []
+
+    def make(k: int) -> np.ndarray:
+        made.append(k)
+        return np.full((4, 5), k, dtype=np.uint8)
+
+    buffer = StreamBuffer("camera", keep_last=4)
+    for k in range(6):
+        buffer.append(LazyFrame("camera", k / 60, k / 60 + 0.082, lambda k=k: make(k)))
+    assert made == []  # appending and querying make nothing
+    frame = buffer.latest_at_or_before(2.5 / 60)
+    assert isinstance(frame, LazyFrame)
+    assert not frame.made
+    assert made == []
+    assert int(frame.value[0, 0]) == 2
+    assert frame.value is frame.value  # made once
+    assert made == [2]
+    assert frame.made
+    with pytest.raises(ValueError, match="read-only"):
+        frame.value[0, 0] = 3
+    assert buffer.latest() is buffer.measurement(-1)
+    assert buffer.discarded == 2
+    with pytest.raises(DataError, match="vector stream"):
+        StreamBuffer("pose", 3).append(LazyFrame("pose", 0.0, 0.0, lambda: np.zeros(3)))
+    with pytest.raises(TimeWentBackwards):
+        buffer.append(LazyFrame("camera", 0.05, 0.1, lambda: np.zeros((4, 5), np.uint8)))
+
+
+def test_a_lazy_frame_checks_its_times_and_its_image() -> None:
+    with pytest.raises(DataError, match="received at or after its capture"):
+        LazyFrame("camera", 1.0, 0.5, lambda: np.zeros(1))
+    with pytest.raises(DataError, match="finite times"):
+        LazyFrame("camera", float("nan"), 0.5, lambda: np.zeros(1))
+    with pytest.raises(DataError, match="numeric, non-empty image"):
+        _ = LazyFrame("camera", 0.0, 0.1, lambda: np.array([object()])).value
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    batches=st.lists(st.integers(min_value=0, max_value=9), min_size=1, max_size=12),
+    keep=st.one_of(st.none(), st.integers(min_value=1, max_value=7)),
+    capacity=st.integers(min_value=1, max_value=5),
+)
+def test_extend_is_append_sample_row_by_row(
+    batches: list[int], keep: int | None, capacity: int
+) -> None:
+    bulk = StreamBuffer("s", 2, keep_last=keep, capacity=capacity)
+    one = StreamBuffer("s", 2, keep_last=keep, capacity=capacity)
+    k = 0
+    for n in batches:
+        t = [0.012 * (k + i) for i in range(n)]
+        r = [x + 0.008 for x in t]
+        v = [[0.1 * (k + i), -1.0 * (k + i)] for i in range(n)]
+        bulk.extend(t, r, v)
+        for row in zip(t, r, v, strict=True):
+            one.append_sample(*row)
+        k += n
+        assert bulk.times.tolist() == one.times.tolist()
+        assert bulk.receive_times.tolist() == one.receive_times.tolist()
+        assert bulk.values.tolist() == one.values.tolist()
+        assert bulk.discarded == one.discarded
+
+
+def test_extend_appends_nothing_when_a_row_is_wrong() -> None:
+    buffer = StreamBuffer("s", 1)
+    buffer.extend([0.0, 1.0], [0.0, 1.0], [[0.0], [1.0]])
+    for t, r, v, error, message in [
+        ([2.0, 2.0], [2.0, 2.0], [[0.0], [0.0]], TimeWentBackwards, "increase strictly"),
+        ([0.5, 3.0], [0.5, 3.0], [[0.0], [0.0]], TimeWentBackwards, "after 1.0"),
+        ([2.0, 3.0], [2.0, 2.5], [[0.0], [0.0]], DataError, "t_receive >= t_capture"),
+        ([2.0, 3.0], [2.0, 3.0], [[0.0], [math.inf]], DataError, "finite values"),
+        ([2.0, 3.0], [2.0, 3.0], [[0.0, 1.0], [0.0, 1.0]], DataError, r"values \(n, 1\)"),
+    ]:
+        with pytest.raises(error, match=message):
+            buffer.extend(t, r, v)
+        assert buffer.times.tolist() == [0.0, 1.0]
+    with pytest.raises(DataError, match="append frames one by one"):
+        StreamBuffer("camera").extend([0.0], [0.0], [[0.0]])
 
 
 def test_growth_keeps_every_sample() -> None:

@@ -8,9 +8,9 @@ from pathlib import Path
 from typing import Any
 
 from latsim.data import read_episode
-from latsim.sim.cell import RunOutcome
+from latsim.sim.devices import RunOutcome
 from latsim.sim.runs import DemoResult, RunResult
-from latsim.sim.trace import read_trace
+from latsim.trace import read_trace
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 

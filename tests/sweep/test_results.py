@@ -12,7 +12,6 @@ import pytest
 from sweep_fixtures import Finished
 
 from latsim.sim.scenario import load
-from latsim.sim.trace import read_trace, write_trace
 from latsim.sweep import RunSpec, SweepPaths
 from latsim.sweep.results import (
     RUN_KEY,
@@ -22,6 +21,7 @@ from latsim.sweep.results import (
     policy_sha256,
     run_provenance,
 )
+from latsim.trace import read_trace, write_trace
 
 ROLLOUT = RunSpec("rollout", "be", 300.0, 0)
 DEMO = RunSpec("demo", "demo", None, 1000, demo_index=0)

@@ -20,10 +20,10 @@ from latsim.provenance import code_version
 from latsim.sim.keys import demos_key, policy_key
 from latsim.sim.runs import RunResult
 from latsim.sim.scenario import load
-from latsim.sim.trace import read_trace
 from latsim.sweep import RunSpec, SweepPaths, run_sweep
 from latsim.sweep.results import RUN_KEY, policy_sha256
 from latsim.sweep.runner import RunInputs, _worker_state, execute_run
+from latsim.trace import read_trace
 
 ROLLOUT = "rollout-be-300ms-seed000"
 
