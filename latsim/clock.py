@@ -7,6 +7,8 @@ drivers at the edge (the SimPy model, the real-time runner, tests) own a clock a
   1/3000 s (:mod:`latsim.ticks`), and returns it in seconds.
 - :class:`WallClock` reads :func:`time.monotonic`, optionally shifted by an offset.
 - :class:`ManualClock` is set or advanced by hand and refuses to go backwards.
+- :class:`ScaledWallClock` is real time sped up by a constant factor, shared by the threads
+  of a wall-clock test so that a run of a few simulated seconds takes less wall time.
 """
 
 from __future__ import annotations
@@ -129,3 +131,37 @@ class ManualClock:
             raise TimeWentBackwards(f"ManualClock.advance expected dt >= 0 s, got {dt!r} s")
         self._now += float(dt)
         return self._now
+
+
+@final
+class ScaledWallClock:
+    """Wall time sped up by *scale*: ``(time.monotonic() - start) * scale + origin``.
+
+    Every thread that reads one instance sees one timeline, so a real-time driver and its
+    peer (the EGM runner and the virtual controller) can run *scale* times faster than real
+    time with real sockets and threads. ``seconds_until`` converts back to wall seconds.
+
+    :param scale: clock seconds per wall second (> 0; 1 is real time).
+    :param origin: the reading at construction.
+    :raises ConfigError: if *scale* is not a finite number > 0.
+    """
+
+    __slots__ = ("_origin", "_scale", "_start")
+
+    def __init__(self, scale: float = 1.0, origin: float = 0.0) -> None:
+        if not (isinstance(scale, int | float) and 0.0 < scale < float("inf")):
+            raise ConfigError(f"ScaledWallClock scale must be a finite number > 0, got {scale!r}")
+        self._scale = float(scale)
+        self._origin = float(origin)
+        self._start = time.monotonic()
+
+    @property
+    def scale(self) -> float:
+        """Clock seconds per wall second."""
+        return self._scale
+
+    def now(self) -> float:
+        return (time.monotonic() - self._start) * self._scale + self._origin
+
+    def seconds_until(self, deadline: float) -> float:
+        return max(0.0, (deadline - self.now()) / self._scale)

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import time
+
 import pytest
 import simpy
 import simpy.rt
@@ -75,3 +77,27 @@ def test_wall_clock_is_monotonic_and_offset() -> None:
 def test_all_clocks_satisfy_the_protocol() -> None:
     for clock in (ManualClock(), WallClock(), SimClock(simpy.Environment())):
         assert isinstance(clock, Clock)
+
+
+@pytest.mark.wallclock
+def test_scaled_wall_clock_runs_scale_times_faster_and_waits_in_wall_seconds() -> None:
+    from latsim.clock import ScaledWallClock
+
+    clock = ScaledWallClock(4.0, origin=10.0)
+    assert isinstance(clock, Clock)
+    t0 = clock.now()
+    assert 10.0 <= t0 < 10.5
+    assert clock.seconds_until(t0 + 4.0) == pytest.approx(1.0, abs=0.05)
+    assert clock.seconds_until(t0 - 1.0) == 0.0
+    wall0 = time.monotonic()
+    time.sleep(0.05)
+    elapsed = clock.now() - t0
+    assert elapsed == pytest.approx(4.0 * (time.monotonic() - wall0), abs=0.02)
+
+
+@pytest.mark.parametrize("scale", [0.0, -1.0, float("inf"), float("nan")])
+def test_scaled_wall_clock_rejects_a_bad_scale(scale: float) -> None:
+    from latsim.clock import ScaledWallClock
+
+    with pytest.raises(ConfigError, match="scale"):
+        ScaledWallClock(scale)

@@ -1,0 +1,160 @@
+"""The UDP side of the EGM channel: the workstation is the server, the controller the client.
+
+:class:`EgmServer` binds one UDP socket and, per call of :meth:`EgmServer.poll`, waits (up to
+a timeout) for the first datagram and then drains the socket without waiting, so no stale
+datagram is ever read later. Every datagram is fed to the :class:`~latsim_egm.session.EgmSession`
+(so every one is counted: accepted, duplicate, reordered, malformed); the poll returns the
+newest :class:`~latsim_egm.session.Feedback` of the batch and the address it came from.
+:meth:`EgmServer.reply` sends one EgmSensor to that address: call it once per poll that
+returned feedback, which answers each EgmRobot the controller is waiting on exactly once.
+Older feedback drained in the same batch is *superseded* (counted, never answered: the
+controller reads one message per cycle, so answering it too would queue a stale command
+there).
+
+Real sockets, no threads. The session stays sans-IO; this module owns the socket and reads
+the time from an injected :class:`~latsim.clock.Clock` (one reading per datagram).
+"""
+
+from __future__ import annotations
+
+import errno
+import select
+import socket
+from dataclasses import dataclass
+
+from latsim.clock import Clock
+from latsim.errors import ConfigError
+
+from latsim_egm.session import EgmSession, Feedback, Malformed, Reply, Stale
+
+Address = tuple[str, int]
+
+MAX_DATAGRAM = 65535
+"""Receive buffer per datagram: a full RW7 EgmRobot with 40 RAPID dnums is about 1 kB
+(abb_libegm's 1024-byte buffer would truncate it)."""
+
+
+def parse_address(text: str, flag: str) -> Address:
+    """``HOST:PORT`` as ``(host, port)``; port 0 lets the OS choose (listening only).
+
+    :raises ConfigError: naming *flag* when the text is not ``HOST:PORT`` with a port in
+        0..65535.
+    """
+    host, sep, port_text = text.rpartition(":")
+    if not sep or not host or not port_text.isdigit() or not 0 <= int(port_text) <= 65535:
+        raise ConfigError(f"{flag} {text!r}: expected HOST:PORT with a port in 0..65535")
+    return host.strip("[]"), int(port_text)
+
+
+@dataclass(frozen=True, slots=True)
+class Poll:
+    """What one :meth:`EgmServer.poll` received.
+
+    :param feedback: the newest new feedback of the batch (``None``: nothing to answer).
+    :param sender: where it came from (reply there).
+    :param datagrams: datagrams read in this poll.
+    :param superseded: new feedback messages of this batch older than ``feedback``.
+    :param received_at: clock time of the first datagram (``None`` if none arrived).
+    """
+
+    feedback: Feedback | None
+    sender: Address | None
+    datagrams: int
+    superseded: int
+    received_at: float | None
+
+
+class EgmServer:
+    """One EGM channel's UDP server socket and its session.
+
+    :param session: the protocol state (owned by the thread that polls).
+    :param listen: ``(host, port)`` to bind; port 0 picks a free one (see :attr:`address`).
+    :param clock: stamps each datagram as it is read.
+    """
+
+    def __init__(self, session: EgmSession, listen: Address, clock: Clock) -> None:
+        self.session = session
+        self._clock = clock
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.bind(listen)
+        except OSError as exc:
+            self._sock.close()
+            raise ConfigError(f"--listen {listen[0]}:{listen[1]}: cannot bind: {exc}") from exc
+        self._sock.setblocking(False)
+        self.superseded = 0
+        """New feedback messages drained behind a newer one and not answered."""
+        self.send_errors = 0
+        """Replies the OS refused to send."""
+        self.replies = 0
+        """Replies sent."""
+
+    @property
+    def address(self) -> Address:
+        """The bound ``(host, port)``."""
+        host, port = self._sock.getsockname()[:2]
+        return str(host), int(port)
+
+    def fileno(self) -> int:
+        """The socket's file descriptor (for a caller's own ``select``)."""
+        return self._sock.fileno()
+
+    def poll(self, timeout_s: float) -> Poll:
+        """Wait up to *timeout_s* wall seconds for a datagram, then drain the socket.
+
+        Never raises for what arrives; a socket error other than "nothing to read" ends the
+        drain (counted by the session as nothing received).
+        """
+        sock = self._sock
+        ready, _, _ = select.select([sock], [], [], max(0.0, timeout_s))
+        if not ready:
+            return Poll(None, None, 0, 0, None)
+        session, clock = self.session, self._clock
+        newest: Feedback | None = None
+        sender: Address | None = None
+        count = superseded = 0
+        first: float | None = None
+        while True:
+            try:
+                data, addr = sock.recvfrom(MAX_DATAGRAM)
+            except BlockingIOError:
+                break
+            except OSError as exc:
+                # ICMP port unreachable from an earlier reply surfaces here on Linux
+                if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
+                    continue
+                break
+            now = clock.now()
+            if first is None:
+                first = now
+            count += 1
+            event: Feedback | Stale | Malformed = session.receive(data, now)
+            if isinstance(event, Feedback):
+                if newest is not None:
+                    superseded += 1
+                newest, sender = event, (str(addr[0]), int(addr[1]))
+        self.superseded += superseded
+        return Poll(newest, sender, count, superseded, first)
+
+    def reply(self, reply: Reply, sender: Address) -> bool:
+        """Send *reply* to *sender*; ``False`` (counted) if the OS refused."""
+        try:
+            self._sock.sendto(reply.data, sender)
+        except OSError:
+            self.send_errors += 1
+            return False
+        self.replies += 1
+        return True
+
+    def close(self) -> None:
+        """Close the socket (idempotent)."""
+        self._sock.close()
+
+    def __enter__(self) -> EgmServer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+__all__ = ["MAX_DATAGRAM", "Address", "EgmServer", "Poll", "parse_address"]
