@@ -20,6 +20,7 @@ from __future__ import annotations
 import errno
 import select
 import socket
+import time
 from dataclasses import dataclass
 
 from latsim.clock import Clock
@@ -55,6 +56,8 @@ class Poll:
     :param datagrams: datagrams read in this poll.
     :param superseded: new feedback messages of this batch older than ``feedback``.
     :param received_at: clock time of the first datagram (``None`` if none arrived).
+    :param read_perf: ``time.perf_counter()`` just after the newest feedback was read (0.0
+        if none): the start of the datagram-to-reply time.
     """
 
     feedback: Feedback | None
@@ -62,6 +65,7 @@ class Poll:
     datagrams: int
     superseded: int
     received_at: float | None
+    read_perf: float = 0.0
 
 
 class EgmServer:
@@ -114,6 +118,7 @@ class EgmServer:
         sender: Address | None = None
         count = superseded = 0
         first: float | None = None
+        read_perf = 0.0
         while True:
             try:
                 data, addr = sock.recvfrom(MAX_DATAGRAM)
@@ -133,8 +138,13 @@ class EgmServer:
                 if newest is not None:
                     superseded += 1
                 newest, sender = event, (str(addr[0]), int(addr[1]))
+                read_perf = time.perf_counter()
         self.superseded += superseded
-        return Poll(newest, sender, count, superseded, first)
+        return Poll(newest, sender, count, superseded, first, read_perf)
+
+    def retime(self, clock: Clock) -> None:
+        """Stamp datagrams with *clock* from now on (the runner's run-relative clock)."""
+        self._clock = clock
 
     def reply(self, reply: Reply, sender: Address) -> bool:
         """Send *reply* to *sender*; ``False`` (counted) if the OS refused."""

@@ -1,0 +1,480 @@
+"""The real-time EGM runner: latsim's executors answering a controller over UDP.
+
+One thread (the EGM loop, :meth:`EgmRunner.run`) owns the socket (:class:`EgmServer`), the
+session, the :class:`~latsim.runtime.Runtime` with its executor, the safety filter and the
+trace. Per poll that brings new feedback it
+
+1. hands the fed-back pose and ``measuredForce`` (zeros when the controller sends none) to
+   the runtime's measurement source, stamped with the receive time;
+2. gives the executor every chunk the inference worker has finished;
+3. runs one command cycle (:meth:`Runtime.on_cycle`), passes the executor's target through
+   :class:`~latsim_egm.safety.SafetyFilter` and sends the one reply;
+4. only then records the trace rows and submits an inference request, if one was asked for.
+
+The policy runs in one worker thread (:class:`InferenceWorker`) fed through a queue, so
+inference never sits on the reply path; ``inference_latency_s`` adds a simulated latency
+before the chunk is handed back. The image modality is fed zeros: cameras come with issue 15.
+
+A watchdog faults when the controller has been silent for ``watchdog_s``: nothing can be sent
+then (the device only answers), and when messages resume the first reply holds the fed-back
+pose (the safety filter resyncs). The run ends when the controller has reported the stud
+seated (``RAPIDfromRobot.digVal``, RobotWare 7; the virtual controller sets it) for the
+scenario's ``seat_dwell_s``, after ``duration_s``, or when :attr:`EgmRunner.stop` is set.
+
+Times: the runner's clock is shifted so that the run starts at 0 (the trace's convention);
+session ``tm`` is then ms since the start. The trace uses latsim's format (``docs/traces.md``)
+with the streams ``feedback``, ``wrench``, ``command``, ``inference``, ``chunk`` (as in the
+simulation) plus ``reply`` (what was sent, the safety reason, the datagram-to-reply time) and
+``fault`` (watchdog and force faults).
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from latsim import __version__ as latsim_version
+from latsim.clock import Clock
+from latsim.execution import ExecutorBase, Workspace, strategy_spec
+from latsim.geometry import pose9_to_pose7, project_pose9
+from latsim.policy import Policy
+from latsim.runtime import InferenceRequest, InferenceResult, Runtime
+from latsim.sensing import StreamBuffer
+from latsim.sim.scenario import Scenario
+from latsim.trace import TraceRecorder, write_trace
+
+from latsim_egm import __version__
+from latsim_egm.codec import MotorState
+from latsim_egm.safety import SafetyFilter, SafetyLimits
+from latsim_egm.session import CartesianPose, EgmSession
+from latsim_egm.transport import EgmServer
+
+_ZERO_WRENCH = (0.0,) * 6
+
+
+class ShiftedClock:
+    """*clock* read relative to an origin: ``clock.now() - origin``."""
+
+    def __init__(self, clock: Clock, origin: float) -> None:
+        self._clock = clock
+        self._origin = origin
+
+    def now(self) -> float:
+        return self._clock.now() - self._origin
+
+    def seconds_until(self, deadline: float) -> float:
+        return self._clock.seconds_until(deadline + self._origin)
+
+
+class EgmMeasurements:
+    """The runtime's measurement source: samples the EGM loop pushed, per stream."""
+
+    def __init__(self) -> None:
+        self._pending: dict[str, deque[tuple[float, float, tuple[float, ...]]]] = {
+            "pose": deque(),
+            "wrench": deque(),
+        }
+
+    def push(
+        self, stream: str, t_capture: float, t_receive: float, value: tuple[float, ...]
+    ) -> None:
+        """A sample received at *t_receive*."""
+        self._pending[stream].append((t_capture, t_receive, value))
+
+    def receive(self, now: float, buffers: Mapping[str, StreamBuffer]) -> None:
+        for name, buffer in buffers.items():
+            pending = self._pending.get(name)
+            while pending and pending[0][1] <= now:
+                t_capture, t_receive, value = pending.popleft()
+                buffer.append_sample(t_capture, t_receive, value)
+
+
+class InferenceWorker:
+    """Runs the policy in one thread; requests in, ``(request, result)`` out, in order.
+
+    :param runtime: its :meth:`~latsim.runtime.Runtime.infer` is called here only.
+    :param clock: times the extra latency.
+    :param extra_latency_s: simulated latency added after the compute, before hand-over.
+    """
+
+    def __init__(self, runtime: Runtime, clock: Clock, extra_latency_s: float = 0.0) -> None:
+        self._runtime = runtime
+        self._clock = clock
+        self._extra = extra_latency_s
+        self._requests: queue.Queue[InferenceRequest | None] = queue.Queue()
+        self.results: queue.Queue[tuple[InferenceRequest, InferenceResult]] = queue.Queue()
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="latsim-egm-inference", daemon=True)
+        self._thread.start()
+
+    def submit(self, request: InferenceRequest) -> None:
+        """Queue *request* (returns at once)."""
+        self._requests.put(request)
+
+    def _run(self) -> None:
+        clock = self._clock
+        while True:
+            request = self._requests.get()
+            if request is None:
+                return
+            try:
+                start = clock.now()
+                result = self._runtime.infer(request)
+                if self._extra > 0.0:
+                    deadline = start + result.compute_s + self._extra
+                    while not self._stop.is_set():
+                        wait = clock.seconds_until(deadline)
+                        if wait <= 0.0:
+                            break
+                        self._stop.wait(min(wait, 0.05))
+            except BaseException as exc:  # reported by the EGM loop, which stops
+                self.error = exc
+                return
+            self.results.put((request, result))
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Stop the worker (a running inference finishes first)."""
+        self._stop.set()
+        self._requests.put(None)
+        self._thread.join(timeout_s)
+
+
+@dataclass(frozen=True, slots=True)
+class RunnerConfig:
+    """How one run goes.
+
+    :param strategy: a registered execution strategy (``be``, ``nae``, ``lae``, ``nae-paced``).
+    :param inference_latency_s: simulated latency added to each inference.
+    :param duration_s: the run ends after this (s).
+    :param watchdog_s: controller silence that faults (s).
+    :param poll_s: longest wait per poll while idle (s, on the clock).
+    :param stop_when_seated: end the run once the controller reports seated for the dwell.
+    :param limits: the safety limits.
+    """
+
+    strategy: str
+    inference_latency_s: float = 0.0
+    duration_s: float = 40.0
+    watchdog_s: float = 0.25
+    poll_s: float = 0.02
+    stop_when_seated: bool = True
+    limits: SafetyLimits = field(default_factory=SafetyLimits)
+
+
+@dataclass(frozen=True, slots=True)
+class RunnerResult:
+    """A finished run: its trace (as written by :meth:`write`) and what happened."""
+
+    table: Any
+    metadata: dict[str, Any]
+
+    def write(self, path: str) -> None:
+        """Write the trace as one Parquet file (atomically)."""
+        write_trace(path, self.table, self.metadata)
+
+
+def make_executor(scenario: Scenario, strategy: str) -> ExecutorBase:
+    """The executor for *strategy* with the scenario's ``[execution]`` settings."""
+    execution = scenario.execution
+    workspace = Workspace(
+        np.array(execution.workspace_lower_m), np.array(execution.workspace_upper_m)
+    )
+    return strategy_spec(strategy).build(execution, workspace=workspace, project=project_pose9)
+
+
+class EgmRunner:
+    """One run of an executor against one EGM channel.
+
+    :param server: the bound UDP server (its session's RobotWare is the wire format).
+    :param scenario: the executor settings, the seat dwell, the workspace.
+    :param policy: the policy the worker runs.
+    :param config: strategy, latency, limits, duration.
+    :param clock: wall time (or a shared :class:`~latsim.clock.ScaledWallClock`); the server
+        must stamp with the same clock.
+    """
+
+    def __init__(
+        self,
+        server: EgmServer,
+        scenario: Scenario,
+        policy: Policy,
+        config: RunnerConfig,
+        clock: Clock,
+    ) -> None:
+        self.server = server
+        self.scenario = scenario
+        self.config = config
+        self._wall = clock
+        self.stop = threading.Event()
+        """Set to end the run at the next poll."""
+        self.trace = TraceRecorder()
+        self.executor = make_executor(scenario, config.strategy)
+        self.measurements = EgmMeasurements()
+        self.clock: Clock = clock
+        self.safety = SafetyFilter(config.limits)
+        self._policy = policy
+        self.faults: list[tuple[float, str, bool, str]] = []
+
+    @property
+    def session(self) -> EgmSession:
+        """The server's protocol session."""
+        return self.server.session
+
+    def run(self) -> RunnerResult:
+        """Serve the controller until seated, the duration or :attr:`stop`."""
+        clock = ShiftedClock(self._wall, self._wall.now())
+        self.clock = clock
+        self.server.retime(clock)
+        runtime = Runtime(
+            self.executor,
+            self._policy,
+            self.measurements,
+            clock=clock,
+            trace=self.trace,
+            blank=("image",),
+        )
+        worker = InferenceWorker(runtime, clock, self.config.inference_latency_s)
+        try:
+            return self._loop(clock, runtime, worker)
+        finally:
+            worker.close()
+
+    def _fault(self, t: float, kind: str, active: bool, detail: str) -> None:
+        self.faults.append((t, kind, active, detail))
+        self.trace.add("fault", t, fault=kind, active=active, detail=detail)
+
+    def _loop(self, clock: Clock, runtime: Runtime, worker: InferenceWorker) -> RunnerResult:
+        cfg, server, trace, session = self.config, self.server, self.trace, self.session
+        dwell = self.scenario.setup.seat_dwell_s
+        start_xyz: tuple[float, float, float] | None = None
+        onset: float | None = None
+        seated_since: float | None = None
+        completion: float | None = None
+        last_feedback: float | None = None
+        silent = False
+        force_reported = False
+        reason = "duration"
+        in_flight = 0
+        now = clock.now()
+        while True:
+            if self.stop.is_set():
+                reason = "stopped"
+                break
+            if worker.error is not None:
+                raise worker.error
+            now = clock.now()
+            if now >= cfg.duration_s:
+                reason = "duration"
+                break
+            wait = clock.seconds_until(min(now + cfg.poll_s, cfg.duration_s))
+            if last_feedback is not None and not silent:
+                wait = min(wait, clock.seconds_until(last_feedback + cfg.watchdog_s))
+            poll = server.poll(wait)
+            feedback, sender = poll.feedback, poll.sender
+            if feedback is None or sender is None:
+                now = clock.now()
+                if (
+                    last_feedback is not None
+                    and not silent
+                    and now - last_feedback >= cfg.watchdog_s
+                ):
+                    silent = True
+                    self._fault(
+                        now,
+                        "controller-silent",
+                        True,
+                        f"no EgmRobot for {now - last_feedback:.3f} s (watchdog "
+                        f"{cfg.watchdog_s:g} s): holding",
+                    )
+                continue
+            t_rx = feedback.received_at
+            if silent:
+                silent = False
+                self.safety.resync()
+                self._fault(
+                    t_rx,
+                    "controller-silent",
+                    False,
+                    f"messages resumed after {t_rx - (last_feedback or t_rx):.3f} s",
+                )
+            last_feedback = t_rx
+            # -- the reply path: measurements, chunks, one cycle, safety, send --------
+            pose = feedback.pose
+            force = feedback.measured_force
+            wrench = tuple(force[:6]) if force is not None and len(force) >= 6 else _ZERO_WRENCH
+            if pose is not None:
+                self.measurements.push("pose", t_rx, t_rx, (*pose.position, *pose.orientation))
+            self.measurements.push("wrench", t_rx, t_rx, wrench)
+            requests: list[InferenceRequest] = []
+            while True:
+                try:
+                    request, result = worker.results.get_nowait()
+                except queue.Empty:
+                    break
+                in_flight -= 1
+                following = runtime.on_chunk(request, result, t_rx, compute_s=result.compute_s)
+                if following is not None:
+                    requests.append(following)
+            cycle = runtime.on_cycle(t_rx)
+            if cycle.inference is not None:
+                requests.append(cycle.inference)
+            target = _pose_of(cycle.command.target, pose)
+            decision = self.safety.check(t_rx, feedback, target)
+            t_cmd = clock.now()
+            reply = session.command(t_cmd, decision.pose)
+            sent = reply is not None and server.reply(reply, sender)
+            service_s = time.perf_counter() - poll.read_perf if poll.read_perf else math.nan
+            # -- after the reply: inference, trace ---------------------------------------
+            for request in requests:
+                in_flight += 1
+                worker.submit(request)
+            if self.safety.force_fault is not None and not force_reported:
+                force_reported = True
+                self._fault(t_rx, "force-limit", True, self.safety.force_fault)
+            seated = bool(
+                feedback.message.rapid_from_robot is not None
+                and feedback.message.rapid_from_robot.dig_val
+            )
+            x, y, z = pose.position if pose is not None else (math.nan,) * 3
+            planned = feedback.planned_pose
+            px, py, pz = planned.position if planned is not None else (math.nan,) * 3
+            trace.add(
+                "feedback",
+                t_rx,
+                x=x,
+                y=y,
+                z=z,
+                planned_x=px,
+                planned_y=py,
+                planned_z=pz,
+                seqno=feedback.seqno,
+                tm_ms=math.nan if feedback.tm_ms is None else float(feedback.tm_ms),
+                missed=feedback.missed,
+                feedback_time=_nan(feedback.feedback_time),
+                planned_time=_nan(feedback.planned_time),
+                motors_on=feedback.motor_state is MotorState.ON,
+                motion_allowed=feedback.motion_allowed,
+                seated=seated,
+            )
+            trace.add(
+                "wrench",
+                t_rx,
+                t_receive=t_rx,
+                fx=wrench[0],
+                fy=wrench[1],
+                fz=wrench[2],
+                tx=wrench[3],
+                ty=wrench[4],
+                tz=wrench[5],
+            )
+            rx, ry, rz = reply.pose.position if reply is not None else (math.nan,) * 3
+            trace.add(
+                "reply",
+                t_cmd,
+                in_reply_to=feedback.seqno,
+                seqno=-1 if reply is None else reply.seqno,
+                x=rx,
+                y=ry,
+                z=rz,
+                hold=decision.hold or (reply is not None and reply.hold is not None),
+                safety=decision.reason,
+                sent=sent,
+                service_s=service_s,
+            )
+            if pose is not None:
+                if start_xyz is None:
+                    start_xyz = pose.position
+                elif onset is None and math.dist(pose.position, start_xyz) > 0.001:
+                    onset = t_rx
+            if seated:
+                if seated_since is None:
+                    seated_since = t_rx
+                if cfg.stop_when_seated and t_rx - seated_since >= dwell - 1e-9:
+                    completion = seated_since
+                    reason = "seated"
+                    now = t_rx
+                    break
+            else:
+                seated_since = None
+        return self._result(runtime, reason, onset, completion, now)
+
+    def _result(
+        self,
+        runtime: Runtime,
+        reason: str,
+        onset: float | None,
+        completion: float | None,
+        end: float,
+    ) -> RunnerResult:
+        cfg, scenario = self.config, self.scenario
+        stats = self.session.stats
+        metadata: dict[str, Any] = {
+            "kind": "rollout",
+            "latsim_version": latsim_version,
+            "latsim_egm_version": __version__,
+            "source": "egm",
+            "scenario": scenario.name,
+            "scenario_sha256": scenario.digest(),
+            "seed": 0,
+            "success": completion is not None,
+            "reason": reason,
+            "onset_s": onset,
+            "completion_s": completion,
+            "end_s": end,
+            "render_camera": False,
+            "strategy": cfg.strategy,
+            "inference_latency_ms": cfg.inference_latency_s * 1000.0,
+            "inferences": runtime.inferences,
+            "robotware": int(self.session.robotware),
+            "egm_stats": asdict(stats),
+            "superseded": self.server.superseded,
+            "send_errors": self.server.send_errors,
+            "safety_counts": dict(self.safety.counts),
+            "faults": [list(f) for f in self.faults],
+        }
+        return RunnerResult(self.trace.to_frame(), metadata)
+
+
+def _nan(value: float | None) -> float:
+    return math.nan if value is None else value
+
+
+def _pose_of(target: Any, fed_back: CartesianPose | None) -> CartesianPose | None:
+    """The executor's 9-D target as a pose (orientation from its 6-D rotation)."""
+    if target is None:
+        return None
+    values = np.asarray(target, dtype=np.float64)
+    if not np.all(np.isfinite(values)):
+        nan = math.nan
+        return CartesianPose((nan, nan, nan), (1.0, 0.0, 0.0, 0.0))
+    try:
+        p7 = pose9_to_pose7(values)
+    except Exception:
+        if fed_back is None:
+            return None
+        return CartesianPose(
+            (float(values[0]), float(values[1]), float(values[2])), fed_back.orientation
+        )
+    return CartesianPose(
+        (float(p7[0]), float(p7[1]), float(p7[2])),
+        (float(p7[3]), float(p7[4]), float(p7[5]), float(p7[6])),
+    )
+
+
+__all__ = [
+    "EgmMeasurements",
+    "EgmRunner",
+    "InferenceWorker",
+    "RunnerConfig",
+    "RunnerResult",
+    "ShiftedClock",
+    "make_executor",
+]
