@@ -1,7 +1,7 @@
 """The ``latsim-egm`` command line.
 
-For now only ``--version`` and ``--help``; the ``run``, ``virtual-controller`` and
-``calibrate`` subcommands are added as they are built, each as a subparser with a
+Subcommands: ``run`` (an executor against a controller, :mod:`latsim_egm.runner`) and
+``virtual-controller`` (:mod:`latsim_egm.virtual_controller`), each a subparser with a
 ``handler``. Every user error is one line on stderr (``latsim-egm: error: ...``) and exit 2,
 like ``latsim``.
 """
@@ -9,6 +9,7 @@ like ``latsim``.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Callable, Sequence
 from importlib import metadata
@@ -53,8 +54,256 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     parser.add_argument("--version", action="version", version=_version_text())
-    parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    _add_run(commands)
+    _add_virtual_controller(commands)
     return parser
+
+
+def _number(minimum: float, maximum: float = math.inf) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and minimum <= value <= maximum):
+            raise argparse.ArgumentTypeError(
+                f"expected a number in [{minimum:g}, {maximum:g}], got {text!r}"
+            )
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+def _interval(text: str) -> tuple[float, float]:
+    start, sep, duration = text.partition(":")
+    try:
+        value = (float(start), float(duration)) if sep else (math.nan, math.nan)
+    except ValueError:
+        value = (math.nan, math.nan)
+    if not (value[0] >= 0.0 and value[1] > 0.0 and math.isfinite(sum(value))):
+        raise argparse.ArgumentTypeError(
+            f"expected START:DURATION in seconds (START >= 0, DURATION > 0), got {text!r}"
+        )
+    return value
+
+
+def _add_scenario(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--scenario",
+        default="scenarios/paper.toml",
+        metavar="FILE",
+        help="latsim scenario TOML: the cell (virtual controller) or the executor settings, "
+        "seat dwell and workspace (runner) (default scenarios/paper.toml)",
+    )
+    parser.add_argument(
+        "--robotware", choices=["6", "7"], default="7", help="wire format (default 7)"
+    )
+
+
+def _add_run(commands: argparse._SubParsersAction[_Parser]) -> None:
+    from latsim.execution import STRATEGIES
+
+    run = commands.add_parser(
+        "run",
+        help="run an executor against an EGM controller (real or virtual)",
+        description="Serve one EGM channel: the policy in a worker thread, the executor and "
+        "the safety limits on every reply, the run recorded as a latsim trace.",
+    )
+    run.add_argument("--listen", required=True, metavar="HOST:PORT", help="UDP address to bind")
+    run.add_argument("--strategy", required=True, choices=list(STRATEGIES))
+    run.add_argument(
+        "--policy",
+        required=True,
+        metavar="POLICY_DIR|path",
+        help="a fitted policy directory, or 'path' for the hand-specified insertion path",
+    )
+    run.add_argument(
+        "--inference-latency-ms",
+        type=_number(0.0, 10_000.0),
+        default=0.0,
+        help="simulated latency added to each inference (default 0)",
+    )
+    run.add_argument("--out", required=True, metavar="TRACE.parquet")
+    run.add_argument(
+        "--duration-s",
+        type=_number(0.001),
+        default=None,
+        help="end the run after this (default the scenario's setup.timeout_s)",
+    )
+    run.add_argument(
+        "--watchdog-ms",
+        type=_number(1.0),
+        default=250.0,
+        help="controller silence that faults and holds (default 250 ms)",
+    )
+    run.add_argument("--max-speed", type=_number(1e-6), default=0.25, help="m/s (default 0.25)")
+    run.add_argument(
+        "--max-step-mm", type=_number(1e-6), default=5.0, help="per reply (default 5 mm)"
+    )
+    run.add_argument(
+        "--force-limit-n", type=_number(1e-6), default=300.0, help="stop and hold (default 300 N)"
+    )
+    run.add_argument(
+        "--allow-mismatch",
+        action="store_true",
+        help="run a fitted policy whose demos do not match the scenario (prints a warning)",
+    )
+    _add_scenario(run)
+    run.set_defaults(handler=_run)
+
+
+def _add_virtual_controller(commands: argparse._SubParsersAction[_Parser]) -> None:
+    vc = commands.add_parser(
+        "virtual-controller",
+        help="a virtual EGM controller: the latsim plant over UDP, with fault injection",
+        description="A UDP client that speaks EGM at the real rate and moves latsim's plant "
+        "in real time (see latsim_egm.virtual_controller for its fidelity limits).",
+    )
+    vc.add_argument("--sensor", required=True, metavar="HOST:PORT", help="the runner's address")
+    vc.add_argument(
+        "--sample-rate-ms",
+        type=_number(4.0, 1000.0),
+        default=12.0,
+        help="EGM SampleRate, a multiple of 4 ms (default 12)",
+    )
+    vc.add_argument("--duration-s", type=_number(0.001), default=None, help="default: forever")
+    vc.add_argument("--seed", type=int, default=0)
+    vc.add_argument("--drop", type=_number(0.0, 1.0), default=0.0, help="loss probability")
+    vc.add_argument("--duplicate", type=_number(0.0, 1.0), default=0.0)
+    vc.add_argument("--reorder", type=_number(0.0, 1.0), default=0.0)
+    vc.add_argument("--jitter-ms", type=_number(0.0, 10_000.0), default=0.0)
+    vc.add_argument("--garbage", type=_number(0.0, 1.0), default=0.0)
+    for name in ("silence", "motors-off", "rapid-stopped"):
+        vc.add_argument(
+            f"--{name}",
+            type=_interval,
+            action="append",
+            default=[],
+            metavar="START:DURATION",
+            help="seconds from the first sample (repeatable)",
+        )
+    _add_scenario(vc)
+    vc.set_defaults(handler=_virtual_controller)
+
+
+def _load_scenario(path: str) -> object:
+    from pathlib import Path
+
+    from latsim.errors import ConfigError
+    from latsim.sim.scenario import load
+
+    if not Path(path).is_file():
+        raise ConfigError(f"--scenario {path}: no such file (pass --scenario FILE)")
+    return load(path)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from latsim.clock import WallClock
+    from latsim.policy import POLICY_FILE, KNNPolicy, Policy
+    from latsim.sim.path_policy import PathPolicy
+    from latsim.sim.scenario import Scenario
+
+    from latsim_egm.codec import RobotWare
+    from latsim_egm.runner import EgmRunner, RunnerConfig
+    from latsim_egm.safety import SafetyLimits
+    from latsim_egm.session import EgmSession
+    from latsim_egm.transport import EgmServer, parse_address
+
+    scenario = _load_scenario(args.scenario)
+    assert isinstance(scenario, Scenario)
+    listen = parse_address(args.listen, "--listen")
+    policy: Policy
+    if args.policy == "path":
+        policy = PathPolicy.insertion(scenario.task, 0.02, start=tuple(scenario.setup.start_tcp_m))
+    else:
+        from latsim.sim.runs import check_policy_matches
+
+        knn = KNNPolicy.load(args.policy)
+        for warning in check_policy_matches(
+            scenario,
+            knn.metadata,
+            Path(args.policy) / POLICY_FILE,
+            allow_mismatch=args.allow_mismatch,
+        ):
+            print(f"latsim-egm: warning: {warning}", file=sys.stderr)
+        policy = knn
+    execution = scenario.execution
+    limits = SafetyLimits(
+        workspace_lower_m=execution.workspace_lower_m,
+        workspace_upper_m=execution.workspace_upper_m,
+        max_speed_m_per_s=args.max_speed,
+        max_step_m=args.max_step_mm / 1000.0,
+        force_limit_n=args.force_limit_n,
+    )
+    config = RunnerConfig(
+        args.strategy,
+        inference_latency_s=args.inference_latency_ms / 1000.0,
+        duration_s=args.duration_s if args.duration_s is not None else scenario.setup.timeout_s,
+        watchdog_s=args.watchdog_ms / 1000.0,
+        limits=limits,
+    )
+    clock = WallClock()
+    with EgmServer(EgmSession(RobotWare.parse(args.robotware)), listen, clock) as server:
+        host, port = server.address
+        print(f"latsim-egm run: listening on {host}:{port} ({args.strategy})", file=sys.stderr)
+        runner = EgmRunner(server, scenario, policy, config, clock)
+        try:
+            result = runner.run()
+        except KeyboardInterrupt:
+            print("latsim-egm run: interrupted", file=sys.stderr)
+            return 130
+    result.write(args.out)
+    m = result.metadata
+    print(
+        f"{m['reason']}: success={m['success']}, {m['inferences']} inferences, "
+        f"{m['egm_stats']['replies']} replies to {m['egm_stats']['accepted']} EgmRobot; "
+        f"trace in {args.out}"
+    )
+    return 0
+
+
+def _virtual_controller(args: argparse.Namespace) -> int:
+    from latsim.clock import WallClock
+    from latsim.sim.cell import plant_params
+    from latsim.sim.scenario import Scenario
+
+    from latsim_egm.codec import RobotWare
+    from latsim_egm.transport import parse_address
+    from latsim_egm.virtual_controller import Faults, VirtualController
+
+    scenario = _load_scenario(args.scenario)
+    assert isinstance(scenario, Scenario)
+    sensor = parse_address(args.sensor, "--sensor")
+    faults = Faults(
+        drop=args.drop,
+        duplicate=args.duplicate,
+        reorder=args.reorder,
+        jitter_s=args.jitter_ms / 1000.0,
+        garbage=args.garbage,
+        silences=tuple(args.silence),
+        motors_off=tuple(args.motors_off),
+        rapid_stopped=tuple(args.rapid_stopped),
+    )
+    controller = VirtualController(
+        sensor,
+        plant_params(scenario),
+        WallClock(),
+        robotware=RobotWare.parse(args.robotware),
+        sample_rate_s=args.sample_rate_ms / 1000.0,
+        faults=faults,
+        seed=args.seed,
+    )
+    print(f"latsim-egm virtual-controller: sending to {sensor[0]}:{sensor[1]}", file=sys.stderr)
+    try:
+        stats = controller.run(args.duration_s)
+    except KeyboardInterrupt:
+        stats = controller.stats
+    print(stats)
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -68,7 +317,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     handler: Callable[[argparse.Namespace], int] | None = getattr(args, "handler", None)
     if handler is None:
         print(parser.format_usage().rstrip(), file=sys.stderr)
-        print("latsim-egm: error: expected a COMMAND (none is available yet)", file=sys.stderr)
+        print("latsim-egm: error: expected a COMMAND (run, virtual-controller)", file=sys.stderr)
         return 2
     try:
         return handler(args)
