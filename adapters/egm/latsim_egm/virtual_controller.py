@@ -406,10 +406,12 @@ class VirtualController:
             stats.reordered += 1
             out.held = data
             return
+        due = now
         for _ in range(copies):
-            out.push(now + (rng.uniform(0.0, f.jitter_s) if f.jitter_s else 0.0), data)
+            due = max(due, now + (rng.uniform(0.0, f.jitter_s) if f.jitter_s else 0.0))
+            out.push(due, data)
         if out.held is not None:
-            out.push(now, out.held)
+            out.push(due, out.held)  # same due, pushed later: sent right after this one
             out.held = None
 
     def _flush(self, now: float) -> None:
