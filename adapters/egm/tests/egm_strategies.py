@@ -69,9 +69,7 @@ def motions(rw: RobotWare, allow_nan: bool = False) -> st.SearchStrategy[Motion]
 
 
 def rapid_data(allow_nan: bool = False) -> st.SearchStrategy[RapidData]:
-    return st.builds(
-        RapidData, dig_val=_opt(st.booleans()), dnum=_floats(40, allow_nan=allow_nan)
-    )
+    return st.builds(RapidData, dig_val=_opt(st.booleans()), dnum=_floats(40, allow_nan=allow_nan))
 
 
 def robot_messages(rw: RobotWare, allow_nan: bool = False) -> st.SearchStrategy[RobotMessage]:

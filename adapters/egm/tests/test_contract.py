@@ -59,7 +59,7 @@ class Run:
 def run_virtual(
     scenario: Scenario,
     *,
-    faults: Faults = Faults(),
+    faults: Faults | None = None,
     scale: float = SCALE,
     strategy: str = "lae",
     duration_s: float = 30.0,
@@ -71,7 +71,11 @@ def run_virtual(
     clock = ScaledWallClock(scale)
     server = EgmServer(EgmSession(robotware), ("127.0.0.1", 0), clock)
     controller = VirtualController(
-        server.address, plant_params(scenario), clock, robotware=robotware, faults=faults
+        server.address,
+        plant_params(scenario),
+        clock,
+        robotware=robotware,
+        faults=faults or Faults(),
     )
     policy = PathPolicy.insertion(scenario.task, 0.02, start=tuple(scenario.setup.start_tcp_m))
     config = RunnerConfig(
@@ -100,11 +104,13 @@ def assert_reply_contract(run: Run) -> None:
     assert replies["in_reply_to"].is_unique
     assert np.array_equal(replies["seqno"].to_numpy(), np.arange(len(replies)))
     assert stats["replies"] + meta["superseded"] == stats["accepted"]
-    assert stats["repeated_replies"] == 0 and stats["internal_errors"] == 0
+    assert stats["repeated_replies"] == 0
+    assert stats["internal_errors"] == 0
     controller = run.controller
     if controller is not None:
         vc = controller.stats
-        assert vc.reply_seqno_jumps == 0 and vc.reply_seqno_backwards == 0
+        assert vc.reply_seqno_jumps == 0
+        assert vc.reply_seqno_backwards == 0
         # loopback loses nothing: the controller read every reply (the last may be in flight)
         assert stats["replies"] - 2 <= vc.received - vc.malformed <= stats["replies"]
 
@@ -116,14 +122,18 @@ def clean_run(scenario: Scenario) -> Run:
 
 def test_lae_path_run_seats_and_metrics_read_the_trace(clean_run: Run, tmp_path: Path) -> None:
     meta = clean_run.result.metadata
-    assert meta["success"] and meta["reason"] == "seated"
-    assert clean_run.controller is not None and clean_run.controller.stats.seated_at is not None
-    assert meta["completion_s"] is not None and meta["onset_s"] is not None
+    assert meta["success"]
+    assert meta["reason"] == "seated"
+    assert clean_run.controller is not None
+    assert clean_run.controller.stats.seated_at is not None
+    assert meta["completion_s"] is not None
+    assert meta["onset_s"] is not None
     assert meta["inferences"] > 10
     path = tmp_path / "egm.parquet"
     clean_run.result.write(str(path))
     metrics = metrics_from_trace(read_trace(path))
-    assert metrics.success and metrics.strategy == "lae"
+    assert metrics.success
+    assert metrics.strategy == "lae"
     assert 5.0 < metrics.task_duration_s < 30.0
     # the seat is pressed: the measured force reached the runner
     assert metrics.peak_force_n > 10.0
@@ -139,7 +149,9 @@ def test_lossy_reordering_duplicating_link_still_seats(scenario: Scenario) -> No
     run = run_virtual(scenario, faults=faults)
     meta, stats = run.result.metadata, run.result.metadata["egm_stats"]
     assert meta["success"], meta
-    assert stats["gaps"] > 0 and stats["duplicates"] > 0 and stats["reordered"] > 0
+    assert stats["gaps"] > 0
+    assert stats["duplicates"] > 0
+    assert stats["reordered"] > 0
     assert stats["malformed"] > 0
     assert_reply_contract(run)
 
@@ -171,7 +183,8 @@ def test_silence_faults_holds_and_recovers_and_motors_off_is_never_commanded(
     during = replies[(replies["t"] > covering[0][0]) & (replies["t"] < recovered_at)]
     assert during.empty
     first_after = replies[replies["t"] >= recovered_at].iloc[0]
-    assert first_after["safety"] == "resync" and bool(first_after["hold"])
+    assert first_after["safety"] == "resync"
+    assert bool(first_after["hold"])
     feedback = run.stream("feedback")
     answered = feedback.set_index("seqno").loc[int(first_after["in_reply_to"])]
     assert (first_after["x"], first_after["y"], first_after["z"]) == pytest.approx(
@@ -185,7 +198,8 @@ def test_silence_faults_holds_and_recovers_and_motors_off_is_never_commanded(
     assert np.allclose(off_replies[["x", "y", "z"]].to_numpy(), off[["x", "y", "z"]].to_numpy())
     # and the controller never moved towards anything else while its motors were off
     controller = run.controller
-    assert controller is not None and controller.stats.ignored_not_allowed > 40
+    assert controller is not None
+    assert controller.stats.ignored_not_allowed > 40
     blocked = [c for c in controller.received if not c.motion_allowed and c.position is not None]
     assert blocked
     assert max(math.dist(c.position, c.held_position) for c in blocked if c.position) < 0.004
@@ -195,7 +209,8 @@ def test_silence_faults_holds_and_recovers_and_motors_off_is_never_commanded(
 def test_real_time_scale_1_rw6_short_run(scenario: Scenario) -> None:
     run = run_virtual(scenario, scale=1.0, duration_s=1.5, robotware=RobotWare.RW6)
     meta = run.result.metadata
-    assert meta["reason"] == "duration" and not meta["success"]  # RW6 sends no seat signal
+    assert meta["reason"] == "duration"
+    assert not meta["success"]
     assert meta["egm_stats"]["schema_mismatches"] == 0
     assert meta["egm_stats"]["accepted"] > 100  # 1.5 s at 12 ms
     assert_reply_contract(run)

@@ -34,6 +34,7 @@ N = 100_000
 
 def _valid_body(rng: np.random.Generator, rw: RobotWare) -> bytes:
     """A realistic EgmRobot without its header (prepended per datagram, with a fresh seqno)."""
+
     def vec(n: int, scale: float) -> tuple[float, ...]:
         return tuple(float(v) for v in rng.normal(0.0, scale, n))
 

@@ -224,7 +224,7 @@ def doubles(number: int, values: tuple[float, ...]) -> bytes:
 def test_known_header_bytes() -> None:
     assert encode_sensor(
         SensorMessage(header=Header(seqno=1, tm=2, mtype=MessageType.CORRECTION)), RobotWare.RW6
-    ) == bytes.fromhex("0a06" "0801" "1002" "1803")
+    ) == bytes.fromhex("0a06080110021803")
     assert varint(300) == b"\xac\x02"
     assert encode_sensor(SensorMessage(header=Header(seqno=300)), RobotWare.RW7) == (
         b"\x0a\x03\x08\xac\x02"
@@ -267,9 +267,7 @@ def _motion_value(timestamp: bool) -> Motion:
 def _robot(rw: RobotWare) -> tuple[bytes, RobotMessage]:
     """An EgmRobot with every field of the ``rw`` schema, by hand and as a value."""
     rw7_mode = rw is RobotWare.RW7
-    force = (
-        sub(9, uint(1, 1), doubles(2, FORCE)) if rw7_mode else sub(9, doubles(1, FORCE))
-    )
+    force = sub(9, uint(1, 1), doubles(2, FORCE)) if rw7_mode else sub(9, doubles(1, FORCE))
     parts = [
         sub(1, uint(1, 4_000_000_000), uint(2, 123_456), uint(3, 2)),
         sub(2, _motion_bytes(rw7_mode)),
