@@ -43,8 +43,14 @@ class Interrupted(LatsimError):
     """
 
     def __init__(self, signal_number: int, message: str = "") -> None:
-        super().__init__(message or f"interrupted by signal {signal_number}")
+        text = message or f"interrupted by signal {signal_number}"
+        # both in args: SimPy re-raises a process's error as type(e)(*e.args), pickle too
+        super().__init__(signal_number, text)
         self.signal_number = signal_number
+        self.message = text
+
+    def __str__(self) -> str:
+        return self.message
 
     @property
     def exit_code(self) -> int:
