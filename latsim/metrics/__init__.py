@@ -27,7 +27,10 @@ from latsim.metrics.stats import (
     significance_stars,
 )
 from latsim.metrics.trace_metrics import (
+    FAILURE_REASONS,
     METRIC_COLUMNS,
+    NUMBER_COLUMNS,
+    REASONS,
     SUMMARY_COLUMNS,
     RunMetrics,
     metrics_frame,
@@ -37,7 +40,10 @@ from latsim.metrics.trace_metrics import (
 from latsim.metrics.weighting import time_weighted_mean, time_weighted_rms
 
 __all__ = [
+    "FAILURE_REASONS",
     "METRIC_COLUMNS",
+    "NUMBER_COLUMNS",
+    "REASONS",
     "SUMMARY_COLUMNS",
     "RunMetrics",
     "bonferroni",

@@ -8,7 +8,8 @@ Definitions (paper, "Evaluation metrics"):
 
 - task duration: completion time minus motion onset;
 - idle ratio: fraction of the interval in which the TCP speed is below 1 mm/s;
-- contact force: RMS of ``|F|`` over the time in which ``|F| > 5 N``;
+- contact force: RMS of ``|F|`` over the time in which ``|F| > 5 N`` (and, where the trace
+  says so, the stud is in contact: :func:`contact_force_rms`);
 - peak force: maximum ``|F|`` over the interval;
 - force smoothness: RMS of ``d|F|/dt`` over the interval;
 - motion smoothness: RMS of the Cartesian jerk magnitude of the TCP.
@@ -132,6 +133,7 @@ def contact_force_rms(
     stop: float | None = None,
     *,
     threshold_n: float = CONTACT_FORCE_N,
+    in_contact: npt.ArrayLike | None = None,
 ) -> float:
     """Contact force: RMS of ``|F|`` over the time in ``[start, stop]`` where ``|F| > threshold_n``.
 
@@ -139,8 +141,21 @@ def contact_force_rms(
     their crossing of the threshold.
 
     :param force_n: force magnitudes ``|F|`` (N), e.g. from :func:`force_magnitude`.
+    :param in_contact: per sample, whether the stud touched anything then (``None``: every
+        sample may be contact, the paper's rule). A sample out of contact counts as 0 N, so
+        a force the sensor reads in free space (the payload's inertia ``m a``) is not
+        contact force; the interpolant then falls to 0 N between a contact sample and the
+        next free one, so a contact interval ends at most one sample period late.
     :returns: the RMS (N), or NaN if the force never exceeds the threshold (no contact).
     """
+    if in_contact is not None:
+        mask = np.asarray(in_contact, dtype=np.bool_)
+        magnitude = np.asarray(force_n, dtype=np.float64)
+        if mask.shape != magnitude.shape:
+            raise DataError(
+                f"in_contact needs one flag per force sample ({magnitude.shape}), got {mask.shape}"
+            )
+        force_n = np.where(mask, magnitude, 0.0)
     duration, square = above_threshold(t, force_n, threshold_n, start, stop)
     if duration <= 0.0:
         return math.nan

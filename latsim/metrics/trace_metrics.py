@@ -3,11 +3,19 @@
 Streams used (``docs/traces.md``): ``feedback`` (``t``, ``x``, ``y``, ``z``: the TCP from EGM
 feedback, 12 ms) for duration, idle ratio and jerk; ``wrench`` (``t`` = capture time,
 ``fx``, ``fy``, ``fz``: the gravity-compensated F/T measurement, 60 Hz) for the three force
-metrics, as the paper uses the measured force. The metadata gives kind, strategy,
+metrics, as the paper uses the measured force.
+
+Two facts only a simulation knows come from ``feedback``'s true contact columns
+(``normal_force``, ``contact_fx/fy/fz``): the contact-force metric counts an F/T sample
+only while the stud is in contact (``normal_force > 0`` at the latest feedback at or before
+the sample's capture time; a sample out of contact counts as 0 N), so the payload's inertia
+``m a`` that the sensor reads in free space is not contact force; and
+``peak_contact_force_n`` is the true peak ``|contact force|`` over the feedback rows of the
+task interval, beside the measured ``peak_force_n`` (which the F/T clips at its range). The metadata gives kind, strategy,
 inference latency, seed, success, ``onset_s``, ``completion_s`` and ``end_s``.
 
-Task interval: ``[onset, completion]`` for a successful run. A failed run (timeout, or a
-demo the operator ended unseated) is kept with ``success = False`` and measured over
+Task interval: ``[onset, completion]`` for a successful run. A failed run (timeout,
+protective stop, or a demo the operator ended unseated) is kept with ``success = False`` and measured over
 ``[onset, end]``, so its task duration is ``end - onset``: a lower bound, censored where the
 run stopped. Onset is the metadata's ``onset_s``, else the first time the TCP is 1 mm from
 its first feedback position, else (the TCP never moved) the first feedback time. The force
@@ -52,6 +60,8 @@ METRIC_COLUMNS: Final[tuple[str, ...]] = (
     "motion_smoothness_m_per_s3",
 )
 """The six metric columns of ``summary.csv``, in the paper's Table 1 order."""
+NUMBER_COLUMNS: Final[tuple[str, ...]] = (*METRIC_COLUMNS, "peak_contact_force_n")
+"""The numeric columns of ``summary.csv``: the six metrics and the true peak contact force."""
 SUMMARY_COLUMNS: Final[tuple[str, ...]] = (
     "kind",
     "strategy",
@@ -59,9 +69,17 @@ SUMMARY_COLUMNS: Final[tuple[str, ...]] = (
     "seed",
     "success",
     *METRIC_COLUMNS,
+    "peak_contact_force_n",
+    "reason",
 )
-"""Every column of ``summary.csv``, in order."""
+"""Every column of ``summary.csv``, in order (columns added later go at the end, so a script
+reading columns by name keeps working)."""
 KINDS: Final[tuple[str, ...]] = ("demo", "rollout")
+REASONS: Final[tuple[str, ...]] = ("seated", "operator-done", "timeout", "protective-stop")
+"""How a run can end (trace metadata ``reason``): seated (success), the operator let go
+(a demo; success if seated), the timeout or a protective stop (always failures)."""
+FAILURE_REASONS: Final[tuple[str, ...]] = ("protective-stop", "timeout")
+"""Reasons that are failures whatever the stud's position."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,7 +87,9 @@ class RunMetrics:
     """The evaluation metrics of one run and the facts that identify it.
 
     ``inference_latency_ms`` is None for demonstrations. ``contact_force_rms_n`` is NaN for a
-    run whose force never exceeded the contact threshold.
+    run whose force never exceeded the contact threshold. ``peak_contact_force_n`` is the
+    true peak (the contact model's force, not the F/T reading), NaN for a trace without it;
+    ``reason`` how the run ended (:data:`REASONS`).
     """
 
     kind: str
@@ -83,6 +103,8 @@ class RunMetrics:
     peak_force_n: float
     force_smoothness_n_per_s: float
     motion_smoothness_m_per_s3: float
+    peak_contact_force_n: float
+    reason: str
 
 
 def _require(metadata: dict[str, Any], key: str) -> Any:
@@ -144,6 +166,14 @@ def metrics_from_trace(
     if not strategy:
         raise DataError("trace metadata: missing key 'strategy' for a rollout")
     latency = _optional_time(metadata, "inference_latency_ms")
+    reason = str(metadata.get("reason", "seated" if success else "timeout"))
+    if reason not in REASONS:
+        raise DataError(f"trace metadata 'reason': expected one of {list(REASONS)}, got {reason!r}")
+    if success and reason in FAILURE_REASONS:
+        raise DataError(
+            f"trace metadata: 'success' is true but 'reason' is {reason!r}; a run that ended "
+            f"at a {reason} is a failure"
+        )
 
     fb_t, tcp = _columns(trace, "feedback", ("x", "y", "z"))
     ft_t, forces = _columns(trace, "wrench", ("fx", "fy", "fz"))
@@ -160,6 +190,7 @@ def metrics_from_trace(
     else:
         stop = end
     magnitude = force_magnitude(forces)
+    in_contact, peak_contact = _true_contact(trace, ft_t, onset, stop)
     # the F/T stream ends at its last 60 Hz sample, up to one period before `end_s`
     f_start, f_stop = max(onset, float(ft_t[0])), min(stop, float(ft_t[-1]))
     return RunMetrics(
@@ -171,14 +202,40 @@ def metrics_from_trace(
         task_duration_s=task_duration(onset, stop),
         idle_ratio=idle_ratio(fb_t, tcp, onset, stop, speed_threshold_m_per_s=idle_speed_m_per_s),
         contact_force_rms_n=contact_force_rms(
-            ft_t, magnitude, f_start, f_stop, threshold_n=contact_threshold_n
+            ft_t, magnitude, f_start, f_stop, threshold_n=contact_threshold_n, in_contact=in_contact
         ),
         peak_force_n=peak_force(ft_t, magnitude, f_start, f_stop),
         force_smoothness_n_per_s=force_smoothness(ft_t, magnitude, f_start, f_stop),
         motion_smoothness_m_per_s3=motion_smoothness(
             fb_t, tcp, onset, stop, window_samples=jerk_window
         ),
+        peak_contact_force_n=peak_contact,
+        reason=reason,
     )
+
+
+_CONTACT_COLUMNS: Final[tuple[str, ...]] = ("normal_force", "contact_fx", "contact_fy", "contact_fz")
+
+
+def _true_contact(
+    trace: Trace, ft_t: FloatArray, start: float, stop: float
+) -> tuple[FloatArray | None, float]:
+    """From the ``feedback`` stream's true contact columns (the contact model's, which the
+    real cell cannot measure): per F/T sample, whether the stud was in contact at the latest
+    feedback at or before its capture time, and the peak ``|contact force|`` over the
+    feedback rows in ``[start, stop]``. ``(None, nan)`` for a trace without the columns."""
+    frame = trace.stream("feedback")
+    if any(c not in frame.columns for c in _CONTACT_COLUMNS):
+        return None, math.nan
+    fb_t = frame["t"].to_numpy(dtype=np.float64)
+    normal = frame["normal_force"].to_numpy(dtype=np.float64)
+    latest = np.searchsorted(fb_t, ft_t, side="right") - 1
+    in_contact = np.where(latest >= 0, normal[np.maximum(latest, 0)] > 0.0, False)
+    inside = (fb_t >= start) & (fb_t <= stop)
+    if not inside.any():
+        return in_contact, math.nan
+    force = frame.loc[inside, ["contact_fx", "contact_fy", "contact_fz"]].to_numpy(dtype=np.float64)
+    return in_contact, float(np.max(np.linalg.norm(force, axis=1)))
 
 
 def metrics_row(metrics: RunMetrics) -> dict[str, Any]:

@@ -415,7 +415,7 @@ class FTSensorModel:
         contact_wrench_sensor: Floats,
         R_wf: Sequence[Sequence[float]] | FloatArray,
         accel_world: Floats = (0.0, 0.0, 0.0),
-    ) -> None:
+    ) -> list[float]:
         """Tell the sensor the load at time *t* (after the plant was advanced to *t*).
 
         Parameters after *t* as :meth:`true_load`. The first call fixes the sensor's start:
@@ -423,6 +423,7 @@ class FTSensorModel:
         sample (at the last output tick at or before *t*) is that load plus the bias.
 
         :param t: simulation time in seconds, not earlier than the previous update.
+        :returns: the noise-free load of :meth:`true_load` (what an overload check reads).
         :raises TimeWentBackwards: if *t* is earlier than the previous update.
         :raises DataError: on wrong shapes or non-finite values.
         """
@@ -443,6 +444,7 @@ class FTSensorModel:
             self._start(tick, load)
         elif tick - self._processed_tick >= self.MAX_PENDING_PERIODS * self._spo:
             self._process_until(tick)
+        return load
 
     def output_at(self, t: float) -> FTSample:
         """The latest 60 Hz sample at or before *t* (sample-and-hold).

@@ -31,6 +31,7 @@ from latsim.plant.camera import Box, CameraParams, CameraRenderer, UInt8Array, h
 from latsim.plant.contact import ContactModel, ContactParams, ContactSnapshot, TaskGeometry
 from latsim.plant.controller import ControllerFeedback, ControllerParams, EgmControllerModel
 from latsim.plant.ft_sensor import FTSample, FTSensorModel, FTSensorParams
+from latsim.plant.safety import ProtectiveStop, ProtectiveStopMonitor, ProtectiveStopParams
 from latsim.ticks import TICKS_PER_SECOND, floor_ticks, seconds_to_ticks, whole_multiple
 
 Vec3 = tuple[float, float, float]
@@ -61,6 +62,7 @@ class PlantParams:
     :param start_tcp_m: TCP (stud tip) at time 0, at rest (task frame, m).
     :param camera_offset_m: eye-in-hand camera position relative to the TCP (m).
     :param camera_look_at_m: the point, relative to the TCP, the camera looks at (m).
+    :param safety: when the cell stops the robot (:mod:`latsim.plant.safety`).
     """
 
     controller: ControllerParams
@@ -71,6 +73,7 @@ class PlantParams:
     start_tcp_m: Vec3
     camera_offset_m: Vec3
     camera_look_at_m: Vec3
+    safety: ProtectiveStopParams = ProtectiveStopParams()
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,6 +138,19 @@ class Plant:
         )
         self._distal_mass = params.contact.distal_mass_kg
         self._snapshot: ContactSnapshot | None = None
+        unit = params.contact
+        self.safety = ProtectiveStopMonitor(
+            params.safety,
+            axial_yield_m=unit.opr_axial_preload_n / unit.opr_stiff_n_per_m,
+            axial_stroke_m=unit.opr_axial_stroke_m,
+            lateral_yield_m=unit.opr_lateral_preload_n / unit.opr_stiff_n_per_m,
+            lateral_stroke_m=unit.opr_lateral_stroke_m,
+            ft_range=params.ft.range_limit,
+        )
+        """The protective stop's trip rule."""
+        self.stop: ProtectiveStop | None = None
+        """The protective stop, once it tripped: the plant stands still from then on (the
+        robot is stopped and nothing moves any more), so every later advance is a no-op."""
 
     # -- geometry of the tool and the camera ------------------------------------------
 
@@ -171,12 +187,14 @@ class Plant:
         self.controller.set_reference(position)
 
     def advance_to_tick(self, tick: int) -> None:
-        """Advance controller, contact and F/T sensor through every cycle ending by *tick*."""
+        """Advance controller, contact and F/T sensor through every cycle ending by *tick*,
+        or up to the cycle a protective stop trips at (the plant then stands still)."""
         ctl, contact, ft = self.controller, self.contact, self.ft
         target_cycle = tick // self.cycle_ticks
-        if ctl.cycle >= target_cycle:
+        if ctl.cycle >= target_cycle or self.stop is not None:
             return
         mass = self._distal_mass
+        safety = self.safety
         while ctl.cycle < target_cycle:
             ctl.step_cycle()
             t = ctl.time_s
@@ -186,7 +204,14 @@ class Plant:
             # task frame -> sensor (tool) frame: R^T v with R = diag(1, -1, -1)
             wrench = (force[0], -force[1], -force[2], moment[0], -moment[1], -moment[2])
             accel = (inertial[0] / mass, inertial[1] / mass, inertial[2] / mass)
-            ft.update(t, wrench, TOOL_ROTATION, accel)
+            load = ft.update(t, wrench, TOOL_ROTATION, accel)
+            if safety.enabled:
+                fx, fy, fz = ctl.position
+                sx, sy, sz = contact.stud_position
+                stop = safety.check(t, (sx - fx, sy - fy, sz - fz), load)
+                if stop is not None:
+                    self.stop = stop
+                    break
         self._snapshot = None
 
     def advance_to(self, t_s: float) -> None:

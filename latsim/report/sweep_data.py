@@ -31,7 +31,7 @@ import pandas as pd
 
 from latsim.chunk import FloatArray
 from latsim.errors import DataError
-from latsim.metrics import METRIC_COLUMNS, SUMMARY_COLUMNS
+from latsim.metrics import FAILURE_REASONS, METRIC_COLUMNS, REASONS, SUMMARY_COLUMNS
 from latsim.trace import Trace, read_trace
 
 SUMMARY_FILE: Final[str] = "summary.csv"
@@ -59,7 +59,9 @@ def read_summary(path: str | Path) -> pd.DataFrame:
     :data:`SUMMARY_COLUMNS`; every row has one field per column; ``kind`` is ``demo`` (with
     strategy ``demo`` and no latency) or ``rollout`` (with a known strategy and a latency in
     ms); ``seed`` is an integer >= 0; ``success`` true or false; every metric a finite number
-    >= 0, empty only for ``contact_force_rms_n`` (a run without contact); at least one demo
+    >= 0, empty only for ``contact_force_rms_n`` (a run without contact) and
+    ``peak_contact_force_n`` (a trace without the true contact force); ``reason`` one of
+    :data:`~latsim.metrics.REASONS`, never a failure reason on a successful row; at least one demo
     and one rollout; no run twice; and every (strategy, latency) group of rollouts has the
     same seeds as every other (no group is short or missing).
 
@@ -182,6 +184,17 @@ class _SummaryRows:
         }
         for column in METRIC_COLUMNS:
             row[column] = self.number(line, column, cell[column], empty_ok=column in _NO_VALUE)
+        row["peak_contact_force_n"] = self.number(
+            line, "peak_contact_force_n", cell["peak_contact_force_n"], empty_ok=True
+        )
+        reason = cell["reason"]
+        if reason not in REASONS:
+            raise self.fail(line, "reason", f"expected one of {list(REASONS)}, got {reason!r}")
+        if row["success"] and reason in FAILURE_REASONS:
+            raise self.fail(
+                line, "reason", f"a run that ended at a {reason} is a failure, but success is true"
+            )
+        row["reason"] = reason
         key = (kind, strategy, latency, seed)
         if key in self.lines:
             raise self.fail(line, None, f"the same run as line {self.lines[key]} ({_run(key)})")
@@ -221,7 +234,9 @@ class _SummaryRows:
         table = pd.DataFrame(self.rows, columns=list(SUMMARY_COLUMNS))
         return table.astype(
             {"seed": "int64", "success": "bool"}
-            | dict.fromkeys(("inference_latency_ms", *METRIC_COLUMNS), "float64")
+            | dict.fromkeys(
+                ("inference_latency_ms", *METRIC_COLUMNS, "peak_contact_force_n"), "float64"
+            )
         )
 
 

@@ -65,6 +65,8 @@ class CellCount:
 
     rollouts: int
     successful: int
+    protective_stops: int = 0
+    timeouts: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,7 +101,13 @@ def median_table(summary: pd.DataFrame, metrics: Sequence[MetricSpec] = METRICS)
         at = rollouts[rollouts["inference_latency_ms"] == latency]
         for strategy in strategies:
             group = at[at["strategy"] == strategy]
-            counts[(latency, strategy)] = CellCount(len(group), int(group["success"].sum()))
+            reasons = group["reason"] if "reason" in group.columns else pd.Series(dtype=str)
+            counts[(latency, strategy)] = CellCount(
+                len(group),
+                int(group["success"].sum()),
+                int((reasons == "protective-stop").sum()),
+                int((reasons == "timeout").sum()),
+            )
             for m in metrics:
                 cells[(m.column, latency, strategy)] = _median(group[m.column]) * m.scale
     return MedianTable(latencies, strategies, ref, cells, counts, len(demos), len(good_demos))
@@ -241,6 +249,31 @@ def count_lines(table: MedianTable) -> list[str]:
     return lines
 
 
+def failure_lines(table: MedianTable) -> list[str]:
+    """Rollouts by how they ended, per strategy and latency, as Markdown table lines: runs,
+    seated (success: seated without a stop), protective stops and timeouts."""
+    lines = [
+        _row(["Strategy", "Inference latency", "Runs", "Seated", "Protective stop", "Timeout"]),
+        _row(["---", "---:", "---:", "---:", "---:", "---:"]),
+    ]
+    for strategy in table.strategies:
+        for latency in table.latencies:
+            count = table.counts[(latency, strategy)]
+            lines.append(
+                _row(
+                    [
+                        strategy_name(strategy),
+                        f"{latency_label(latency)} ms",
+                        str(count.rollouts),
+                        str(count.successful),
+                        str(count.protective_stops),
+                        str(count.timeouts),
+                    ]
+                )
+            )
+    return lines
+
+
 def _success_text(count: CellCount) -> str:
     if count.rollouts == 0:
         return "n = 0"
@@ -317,7 +350,7 @@ def claim_lines(table: MedianTable) -> list[str]:
 
 LEGEND: Final[str] = (
     "Legend. Values are medians. Ref. = median over the successful demonstrations. "
-    "Rollout medians include every rollout of a cell, failed (timed-out) ones too, measured "
+    "Rollout medians include every rollout of a cell, failed ones (timed out or stopped) too, measured "
     "up to where they stopped (the paper kept all rollouts; all of its 180 succeeded); see "
     "the success rates below. NaN metric values (no contact above 5 N) are left out of a "
     "median; " + MISSING + " marks a cell without values. **Bold**: per metric and latency, "
@@ -352,6 +385,14 @@ def report_markdown(
         *sweep_table_lines(table, stats),
         "",
         LEGEND,
+        "",
+        "### Failures per cell",
+        "",
+        "How the rollouts ended. Seated counts only runs seated without a protective stop; "
+        "a protective stop (the anti-collision unit at the end of its stroke or the F/T "
+        "overloaded) and a timeout are failures.",
+        "",
+        *failure_lines(table),
         "",
         "### Rollouts per cell",
         "",

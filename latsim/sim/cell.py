@@ -31,8 +31,9 @@ import numpy as np
 import simpy
 
 from latsim.chunk import FloatArray
+from latsim.sim.sensors import BoolArray
 from latsim.clock import SimClock
-from latsim.plant import Plant, PlantParams
+from latsim.plant import ContactSnapshot, Plant, PlantParams
 from latsim.sim.devices import CellPort, Device, RobotView, RunOutcome, spawn_generators
 from latsim.sim.realtime import RealtimeMonitor
 from latsim.sim.scenario import Scenario
@@ -53,6 +54,7 @@ def plant_params(scenario: Scenario) -> PlantParams:
         start_tcp_m=setup.start_tcp_m,
         camera_offset_m=setup.camera_offset_m,
         camera_look_at_m=setup.camera_look_at_m,
+        safety=scenario.safety,
     )
 
 
@@ -121,33 +123,24 @@ class Cell:
         timeout_ticks = ceil_ticks(self.scenario.setup.timeout_s, what="setup.timeout_s")
         dwell = self.scenario.setup.seat_dwell_s
         start = np.array(self.scenario.setup.start_tcp_m)
-        trace, sensors, device = self.trace, self.sensors, self.device
+        sensors, device = self.sensors, self.device
         while True:
             tick = int(env.now)
             now = clock.now()
             if realtime is not None:
                 realtime.cycle(now)
             plant.advance_to_tick(tick)
+            stop = plant.stop
+            if stop is not None:
+                # the robot stopped at the trip (this advance or an earlier one): the last
+                # feedback is the stopped state, at the trip instant, and the run ends there
+                self._feedback_row(stop.t_s)
+                self._finish(False, stop.t_s, "protective-stop")
+                return
             x, y, z = plant.position
-            snap = plant.snapshot
+            snap = self._feedback_row(now)
             sensors.capture_pose(now, (x, y, z))
-            stud, force = snap.stud_position, snap.contact_force
-            trace.add(
-                "feedback",
-                now,
-                x=x,
-                y=y,
-                z=z,
-                stud_x=stud[0],
-                stud_y=stud[1],
-                stud_z=stud[2],
-                contact_fx=force[0],
-                contact_fy=force[1],
-                contact_fz=force[2],
-                normal_force=snap.normal_force,
-                phase=snap.phase.value,
-                seated=snap.seated,
-            )
+            force = snap.contact_force
             if self.onset_s is None and float(np.linalg.norm(np.array((x, y, z)) - start)) > 0.001:
                 self.onset_s = now
             if snap.seated:
@@ -172,6 +165,30 @@ class Cell:
                 return
             yield env.timeout(plant.sample_ticks)
 
+    def _feedback_row(self, t: float) -> ContactSnapshot:
+        """Record the plant's current state as the ``feedback`` row at *t*; its snapshot."""
+        plant = self.plant
+        x, y, z = plant.position
+        snap = plant.snapshot
+        stud, force = snap.stud_position, snap.contact_force
+        self.trace.add(
+            "feedback",
+            t,
+            x=x,
+            y=y,
+            z=z,
+            stud_x=stud[0],
+            stud_y=stud[1],
+            stud_z=stud[2],
+            contact_fx=force[0],
+            contact_fy=force[1],
+            contact_fz=force[2],
+            normal_force=snap.normal_force,
+            phase=snap.phase.value,
+            seated=snap.seated,
+        )
+        return snap
+
     def _camera(self) -> Generator[simpy.Event, Any, None]:
         """Camera frame instants (60 Hz on the default cell): the pose each frame is filmed
         from (the plant state of the last controller cycle)."""
@@ -190,7 +207,8 @@ class Cell:
             self._done.succeed()
 
     def run(self) -> RunOutcome:
-        """Run until the stud is seated, the device finishes or the timeout; return how."""
+        """Run until the stud is seated, a protective stop, the device finishes or the
+        timeout; return how."""
         if self.render_camera:
             # without the camera no frame is ever consumed: no frame instants to record
             self.env.process(self._camera())
@@ -201,8 +219,9 @@ class Cell:
         assert self.outcome is not None
         return self.outcome
 
-    def wrench_table(self) -> tuple[FloatArray, FloatArray]:
-        """Every F/T sample so far, gravity-compensated: capture times and (n, 6) wrenches."""
+    def wrench_table(self) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """Every F/T sample so far, gravity-compensated: capture times, (n, 6) wrenches and
+        the samples' saturation flags."""
         self.plant.advance_to_tick(int(self.env.now))
         return self.sensors.wrench_table()
 

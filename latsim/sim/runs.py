@@ -40,6 +40,7 @@ from latsim.sim.keys import dataset_provenance, demo_parameters, demo_parameters
 from latsim.sim.operator import OperatorView, SimulatedOperator
 from latsim.sim.realtime import RealtimeMonitor, RealtimeReport, realtime_environment
 from latsim.sim.scenario import Scenario
+from latsim.sim.sensors import BoolArray
 from latsim.teleop import TeleopMapping
 from latsim.trace import TraceRecorder, write_trace
 
@@ -108,17 +109,30 @@ def _metadata(cell: Cell, kind: str, **extra: Any) -> dict[str, Any]:
         "onset_s": outcome.onset_s,
         "completion_s": outcome.completion_s,
         "end_s": outcome.end_s,
+        "protective_stop": None if cell.plant.stop is None else cell.plant.stop.as_dict(),
         "render_camera": cell.render_camera,
         **extra,
     }
 
 
-def _finish_trace(cell: Cell, times: FloatArray, wrench: FloatArray) -> pd.DataFrame:
-    """Add the gravity-compensated F/T samples and the rendered frames; the union table."""
+def _finish_trace(
+    cell: Cell, times: FloatArray, wrench: FloatArray, saturated: BoolArray
+) -> pd.DataFrame:
+    """Add the gravity-compensated F/T samples (with their saturation flags) and the
+    rendered frames; the union table."""
     latency = cell.scenario.streams.wrench_s
-    for t, w in zip(times.tolist(), wrench.tolist(), strict=True):
+    for t, w, flag in zip(times.tolist(), wrench.tolist(), saturated.tolist(), strict=True):
         cell.trace.add(
-            "wrench", t, t_receive=t + latency, fx=w[0], fy=w[1], fz=w[2], tx=w[3], ty=w[4], tz=w[5]
+            "wrench",
+            t,
+            t_receive=t + latency,
+            fx=w[0],
+            fy=w[1],
+            fz=w[2],
+            tx=w[3],
+            ty=w[4],
+            tz=w[5],
+            saturated=flag,
         )
     sensors = cell.sensors
     for index in sorted(sensors.rendered_frames):
@@ -212,9 +226,9 @@ def record_demo(scenario: Scenario, index: int) -> DemoResult:
     device = TeleopDevice(operator, start)
     cell = Cell(scenario, seed, device)
     outcome = cell.run()
-    wrench_t, wrench = cell.wrench_table()
+    wrench_t, wrench, saturated = cell.wrench_table()
     episode = _episode(cell, outcome, wrench_t, wrench)
-    table = _finish_trace(cell, wrench_t, wrench)
+    table = _finish_trace(cell, wrench_t, wrench, saturated)
     run = RunResult(
         outcome,
         table,

@@ -23,6 +23,7 @@ from latsim.plant.camera import CameraParams
 from latsim.plant.contact import ContactParams, TaskGeometry
 from latsim.plant.controller import ControllerParams
 from latsim.plant.ft_sensor import FTSensorParams
+from latsim.plant.safety import ProtectiveStopParams
 from latsim.sensing import DEMO_GRID_DT
 from latsim.sim.latency import (
     FixedLatency,
@@ -240,6 +241,7 @@ class Scenario:
     camera: CameraParams = section(CameraParams)
     streams: StreamLatencies = section(StreamLatencies)
     setup: SetupParams = section(SetupParams)
+    safety: ProtectiveStopParams = section(ProtectiveStopParams)
     operator: OperatorParams = section(OperatorParams)
     inference: InferenceParams = section(InferenceParams)
     execution: ExecutionParams = section(ExecutionParams)

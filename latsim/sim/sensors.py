@@ -29,6 +29,7 @@ from collections.abc import Mapping
 from functools import partial
 
 import numpy as np
+import numpy.typing as npt
 
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError
@@ -38,6 +39,7 @@ from latsim.sensing import LazyFrame, StreamBuffer
 from latsim.ticks import TICKS_PER_SECOND
 
 Vec3 = tuple[float, float, float]
+BoolArray = npt.NDArray[np.bool_]
 
 _RECEIVED_TOLERANCE_S = 1e-12
 
@@ -169,13 +171,15 @@ class SimulatedSensors:
         """Indices of the frames rendered for observations so far."""
         return list(self._rendered)
 
-    def wrench_table(self) -> tuple[FloatArray, FloatArray]:
+    def wrench_table(self) -> tuple[FloatArray, FloatArray, BoolArray]:
         """Every F/T sample up to the plant's current state, gravity-compensated: capture
-        times and ``(n, 6)`` wrenches."""
+        times, ``(n, 6)`` wrenches and whether each sample saturated (an internal sample
+        since the previous output was clipped at the sensor's range)."""
         samples = self._plant.ft.samples_after(-math.inf)
         times = np.array([s.t_capture for s in samples])
         raw = np.array([s.wrench for s in samples]).reshape(-1, 6)
-        return times, raw - self._plant.gravity_in_sensor
+        saturated = np.array([s.saturated for s in samples], dtype=np.bool_)
+        return times, raw - self._plant.gravity_in_sensor, saturated
 
 
-__all__ = ["SimulatedSensors"]
+__all__ = ["BoolArray", "SimulatedSensors"]

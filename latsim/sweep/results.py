@@ -25,7 +25,7 @@ from typing import Any, Final
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from latsim.metrics import METRIC_COLUMNS, SUMMARY_COLUMNS
+from latsim.metrics import NUMBER_COLUMNS, REASONS, SUMMARY_COLUMNS
 from latsim.policy import ARRAYS_FILE, POLICY_FILE
 from latsim.provenance import code_version, files_digest
 from latsim.sim.keys import demo_key, demos_key, policy_key, rollout_key
@@ -92,7 +92,7 @@ def encode_row(row: dict[str, Any]) -> dict[str, Any]:
 def decode_row(row: dict[str, Any]) -> dict[str, Any]:
     """The inverse of :func:`encode_row` for a validated row: ``null`` metrics are NaN."""
     return {
-        name: math.nan if name in METRIC_COLUMNS and value is None else value
+        name: math.nan if name in NUMBER_COLUMNS and value is None else value
         for name, value in row.items()
     }
 
@@ -141,10 +141,12 @@ def _row_problem(document: Any, spec: RunSpec) -> str | None:
         return f"inference_latency_ms must be {spec.latency_ms!r}, found {latency!r}"
     if not isinstance(document["success"], bool):
         return f"success must be true or false, found {document['success']!r}"
-    for name in METRIC_COLUMNS:
+    for name in NUMBER_COLUMNS:
         value = document[name]
         if value is not None and not isinstance(value, float):
             return f"{name} must be a number with a decimal point or null, found {value!r}"
+    if document["reason"] not in REASONS:
+        return f"reason must be one of {list(REASONS)}, found {document['reason']!r}"
     if not isinstance(document.get(RUN_KEY, ""), str):
         return f"{RUN_KEY} must be a string, found {document[RUN_KEY]!r}"
     return None

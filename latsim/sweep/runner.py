@@ -50,7 +50,7 @@ from latsim.data import create_dataset, list_episodes, refresh_dataset_summary, 
 from latsim.errors import ConfigError, DataError, Interrupted
 from latsim.execution import STRATEGIES
 from latsim.fitting import fit_knn_policy
-from latsim.metrics import METRIC_COLUMNS, SUMMARY_COLUMNS, metrics_from_trace, metrics_row
+from latsim.metrics import NUMBER_COLUMNS, SUMMARY_COLUMNS, metrics_from_trace, metrics_row
 from latsim.policy import KNNPolicy
 from latsim.provenance import code_version
 from latsim.sim.keys import dataset_provenance
@@ -184,7 +184,7 @@ def execute_run(spec: RunSpec, inputs: RunInputs) -> dict[str, Any]:
     write_trace(trace_path, result.table, {**result.metadata, "run_id": spec.run_id, **provenance})
     # the metrics come from the trace as written, and are written only once it is in place
     row = metrics_row(metrics_from_trace(read_trace(trace_path)))
-    for name in METRIC_COLUMNS:
+    for name in NUMBER_COLUMNS:
         row[name] = float(row[name])
     row["run_id"] = spec.run_id
     row.update(provenance)

@@ -4,8 +4,8 @@
 at ``centre + k * spread`` for ``k`` in :data:`OFFSETS` (symmetric, so the median of the six
 is the centre exactly). Exceptions, to test the rules:
 
-- BE at 300 ms: the rollout with the largest offset failed (``success`` False); it stays in
-  the median, which therefore is still the centre (without it the median would be
+- BE at 300 ms: the rollout with the largest offset failed (``success`` False, reason
+  ``protective-stop``); it stays in the median, which therefore is still the centre (without it the median would be
   ``centre - 0.5 * spread``).
 - LAE at 100 ms: the rollout with the smallest offset has no contact force (NaN); the
   contact-force median of the other five is ``centre + 0.5 * spread``.
@@ -84,6 +84,7 @@ def summary_rows() -> list[dict[str, Any]]:
         row: dict[str, Any] = {"kind": "demo", "strategy": "demo", "inference_latency_ms": np.nan}
         row |= {"seed": 1000 + i, "success": True}
         row |= {m: DEMOS[m][i] for m in METRIC_ORDER}
+        row |= {"peak_contact_force_n": DEMOS["peak_force_n"][i] + 1.0, "reason": "seated"}
         rows.append(row)
     failed_demo: dict[str, Any] = {
         "kind": "demo",
@@ -91,6 +92,7 @@ def summary_rows() -> list[dict[str, Any]]:
         "inference_latency_ms": np.nan,
     }
     failed_demo |= {"seed": 1004, "success": False} | dict.fromkeys(METRIC_ORDER, 9999.0)
+    failed_demo |= {"peak_contact_force_n": 9999.0, "reason": "operator-done"}
     rows.append(failed_demo)
     for latency in LATENCIES:
         for s_index, strategy in enumerate(STRATEGIES):
@@ -102,12 +104,23 @@ def summary_rows() -> list[dict[str, Any]]:
                     row[m] = CENTRES[(m, latency)][s_index] + offset * SPREAD[m]
                 if strategy == "lae" and latency == 100.0 and k == 0:
                     row["contact_force_rms_n"] = np.nan
+                row["peak_contact_force_n"] = row["peak_force_n"] + 1.0
+                row["reason"] = "seated" if success else "protective-stop"
                 rows.append(row)
     return rows
 
 
 def write_summary(path: Path) -> None:
-    columns = ["kind", "strategy", "inference_latency_ms", "seed", "success", *METRIC_ORDER]
+    columns = [
+        "kind",
+        "strategy",
+        "inference_latency_ms",
+        "seed",
+        "success",
+        *METRIC_ORDER,
+        "peak_contact_force_n",
+        "reason",
+    ]
     lines = [",".join(columns)]
     lines += [",".join(_csv_value(r[c]) for c in columns) for r in summary_rows()]
     path.write_text("\n".join(lines) + "\n")

@@ -70,6 +70,8 @@ def test_the_synthetic_summary_is_valid(summary: Path) -> None:
     assert table["seed"].dtype == "int64"
     assert table["success"].dtype == bool
     assert table["contact_force_rms_n"].isna().sum() == 1  # the one documented empty metric
+    assert table["peak_contact_force_n"].dtype == "float64"
+    assert (table["reason"] == "protective-stop").sum() == 1
 
 
 def test_a_file_cut_mid_number_is_refused(summary: Path) -> None:
@@ -95,17 +97,17 @@ MALFORMED = [
     ),
     pytest.param(
         _header(",".join(SUMMARY_COLUMNS[:-1])),
-        "missing ['motion_smoothness_m_per_s3']",
+        "missing ['reason']",
         id="missing-column",
     ),
     pytest.param(
         lambda lines: [*lines[:9], lines[9].rsplit(",", 2)[0], *lines[10:]],
-        "line 10: expected 11 fields, got 9 fields",
+        "line 10: expected 13 fields, got 11 fields",
         id="short-row",
     ),
     pytest.param(
         lambda lines: [*lines[:9], "", *lines[9:]],
-        "line 10: expected 11 fields, got an empty line",
+        "line 10: expected 13 fields, got an empty line",
         id="blank-line",
     ),
     pytest.param(
@@ -157,6 +159,18 @@ MALFORMED = [
         _set(11, "success", "maybe"),
         "line 11, column 'success': expected true or false",
         id="success",
+    ),
+    pytest.param(
+        _set(11, "reason", "crashed"),
+        "line 11, column 'reason': expected one of ['seated', 'operator-done', 'timeout', "
+        "'protective-stop'], got 'crashed'",
+        id="reason",
+    ),
+    pytest.param(
+        _set(11, "reason", "protective-stop"),
+        "line 11, column 'reason': a run that ended at a protective-stop is a failure, but "
+        "success is true",
+        id="stopped-but-successful",
     ),
     pytest.param(_drop(*range(2, 7)), "expected demo rows, found none", id="no-demos"),
     pytest.param(_drop(*range(7, 43)), "expected rollout rows, found none", id="no-rollouts"),
