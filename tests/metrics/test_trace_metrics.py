@@ -12,6 +12,7 @@ import pytest
 
 from latsim.errors import DataError
 from latsim.metrics.trace_metrics import (
+    NUMBER_COLUMNS,
     SUMMARY_COLUMNS,
     RunMetrics,
     metrics_frame,
@@ -102,6 +103,8 @@ def test_demo_has_no_latency_and_rows_have_the_summary_columns() -> None:
             "peak_force_n",
             "force_smoothness_n_per_s",
             "motion_smoothness_m_per_s3",
+            "peak_contact_force_n",
+            "reason",
         ]
     )
     frame = metrics_frame([m, m])
@@ -169,7 +172,7 @@ def test_real_smoke_lae_rollout(tmp_path: Path) -> None:
     assert m.task_duration_s == pytest.approx(meta["completion_s"] - meta["onset_s"])
     assert 5.0 < m.task_duration_s < 40.0
     assert 0.0 <= m.idle_ratio < 0.5
-    values = [getattr(m, name) for name in SUMMARY_COLUMNS[5:]]
+    values = [getattr(m, name) for name in NUMBER_COLUMNS]
     assert all(np.isfinite(values))
     assert 5.0 < m.contact_force_rms_n <= m.peak_force_n < 2000.0
     wrench = trace.stream("wrench")
@@ -178,3 +181,40 @@ def test_real_smoke_lae_rollout(tmp_path: Path) -> None:
     assert 0.0 < m.motion_smoothness_m_per_s3 < 1e3
     row = pd.DataFrame([metrics_row(m)])
     assert row.loc[0, "strategy"] == "lae"
+
+
+def _free_space_trace(contact_from_s: float | None) -> Trace:
+    """A 2 s rollout whose F/T reads 20 N throughout (a payload's inertia while the TCP
+    accelerates); the contact model reports contact only from *contact_from_s* (None:
+    never). The true contact force is 12 N while in contact."""
+    recorder = TraceRecorder()
+    for t in np.arange(0.0, 2.0 + 1e-9, 0.012):
+        touching = contact_from_s is not None and t >= contact_from_s
+        recorder.add(
+            "feedback",
+            float(t),
+            x=-0.15 + 0.05 * float(t) ** 2,
+            y=0.0,
+            z=0.25,
+            contact_fx=0.0,
+            contact_fy=0.0,
+            contact_fz=12.0 if touching else 0.0,
+            normal_force=12.0 if touching else 0.0,
+            phase="contact" if touching else "free",
+        )
+    for t in np.arange(0.0, 2.0 + 1e-9, 1 / 60):
+        recorder.add("wrench", float(t), fx=20.0, fy=0.0, fz=0.0, tx=0.0, ty=0.0, tz=0.0)
+    meta = {**ROLLOUT, "seed": 0, "success": False, "completion_s": None, "onset_s": 0.0}
+    meta |= {"end_s": 1.992, "reason": "timeout"}
+    return Trace(recorder.to_frame(), meta)
+
+
+def test_inertia_read_in_free_space_is_not_contact_force() -> None:
+    free = metrics_from_trace(_free_space_trace(None))
+    assert math.isnan(free.contact_force_rms_n)  # no contact sample at all
+    assert free.peak_force_n == pytest.approx(20.0)  # the measured peak stays what was read
+    assert free.peak_contact_force_n == 0.0
+    half = metrics_from_trace(_free_space_trace(1.0))
+    # only the contact half counts (its edge ramps over one sample period)
+    assert half.contact_force_rms_n == pytest.approx(20.0, rel=0.01)
+    assert half.peak_contact_force_n == pytest.approx(12.0)

@@ -46,8 +46,11 @@ def test_report_of_a_real_smoke_sweep(smoke_sweep: Path) -> None:
         assert path.is_file()
         assert path.stat().st_size > 0
     summary = pd.read_csv(smoke_sweep / "summary.csv")
-    assert summary["success"].all()
+    # success is seated without a stop; every other run says why it failed
+    assert (summary["success"] == (summary["reason"] == "seated")).all()
+    assert set(summary["reason"]) <= {"seated", "protective-stop", "timeout"}
     markdown = files.table_md.read_text()
+    assert "### Failures per cell" in markdown
     row = next(line for line in markdown.splitlines() if line.startswith("| Task duration [s]"))
     cells = [c.strip() for c in row.strip("|").split("|")][1:]
     durations = summary.set_index("strategy")["task_duration_s"]

@@ -143,6 +143,23 @@ def test_counts_and_success_rates(built_sweep: Path) -> None:
     assert "Ref.: 4 successful of 5 demonstrations." in markdown
 
 
+def test_failures_per_cell_count_stops_and_timeouts(built_sweep: Path) -> None:
+    markdown = (built_sweep / "table.md").read_text()
+    lines = markdown.splitlines()
+    start = lines.index("### Failures per cell")
+    assert lines.index("### Rollouts per cell") > start > lines.index("## This sweep")
+    table = [line for line in lines[start:] if line.startswith("|")]
+    header = [c.strip() for c in table[0].strip("|").split("|")]
+    assert header == ["Strategy", "Inference latency", "Runs", "Seated", "Protective stop", "Timeout"]
+    rows = {
+        tuple(cells[:2]): cells[2:]
+        for cells in ([c.strip() for c in line.strip("|").split("|")] for line in table[2:8])
+    }
+    assert rows[("BE", "300 ms")] == ["6", "5", "1", "0"]  # the stopped run is not seated
+    assert rows[("LAE", "100 ms")] == ["6", "6", "0", "0"]
+    assert len(rows) == 6
+
+
 def test_paper_table_is_shown_as_transcribed(built_sweep: Path) -> None:
     rows = table_rows((built_sweep / "table.md").read_text(), "## The paper's published medians")
     assert rows["Task duration [s]"] == [
