@@ -11,16 +11,17 @@ only while the stud is in contact (``normal_force > 0`` at the latest feedback a
 the sample's capture time; a sample out of contact counts as 0 N), so the payload's inertia
 ``m a`` that the sensor reads in free space is not contact force; and
 ``peak_contact_force_n`` is the true peak ``|contact force|`` over the feedback rows of the
-task interval, beside the measured ``peak_force_n`` (which the F/T clips at its range). The metadata gives kind, strategy,
-inference latency, seed, success, ``onset_s``, ``completion_s`` and ``end_s``.
+task interval, beside the measured ``peak_force_n`` (which the F/T clips at its range). The
+metadata gives kind, strategy, inference latency, seed, success, ``reason``, ``onset_s``,
+``completion_s`` and ``end_s``.
 
 Task interval: ``[onset, completion]`` for a successful run. A failed run (timeout,
-protective stop, or a demo the operator ended unseated) is kept with ``success = False`` and measured over
-``[onset, end]``, so its task duration is ``end - onset``: a lower bound, censored where the
-run stopped. Onset is the metadata's ``onset_s``, else the first time the TCP is 1 mm from
-its first feedback position, else (the TCP never moved) the first feedback time. The force
-metrics use the task interval intersected with the span of the ``wrench`` samples (the
-60 Hz stream may end up to one period before ``end_s``).
+protective stop, or a demo the operator ended unseated) is kept with ``success = False``
+and measured over ``[onset, end]``, so its task duration is ``end - onset``: a lower
+bound, censored where the run stopped. Onset is the metadata's ``onset_s``, else the
+first time the TCP is 1 mm from its first feedback position, else (the TCP never moved)
+the first feedback time. The force metrics use the task interval intersected with the span
+of the ``wrench`` samples (the 60 Hz stream may end up to one period before ``end_s``).
 """
 
 from __future__ import annotations
@@ -214,7 +215,12 @@ def metrics_from_trace(
     )
 
 
-_CONTACT_COLUMNS: Final[tuple[str, ...]] = ("normal_force", "contact_fx", "contact_fy", "contact_fz")
+_CONTACT_COLUMNS: Final[tuple[str, ...]] = (
+    "normal_force",
+    "contact_fx",
+    "contact_fy",
+    "contact_fz",
+)
 
 
 def _true_contact(

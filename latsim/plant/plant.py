@@ -21,7 +21,7 @@ the TCP is one constant transform.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -73,7 +73,7 @@ class PlantParams:
     start_tcp_m: Vec3
     camera_offset_m: Vec3
     camera_look_at_m: Vec3
-    safety: ProtectiveStopParams = ProtectiveStopParams()
+    safety: ProtectiveStopParams = field(default_factory=ProtectiveStopParams)
 
 
 @dataclass(frozen=True, slots=True)

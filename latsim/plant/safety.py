@@ -93,7 +93,7 @@ class ProtectiveStopMonitor:
     :param ft_range: the F/T's ``range_limit`` (N, N m).
     """
 
-    __slots__ = ("_ft_limit", "_lateral", "_axial", "enabled")
+    __slots__ = ("_axial", "_ft_limit", "_lateral", "enabled")
 
     def __init__(
         self,
@@ -114,7 +114,9 @@ class ProtectiveStopMonitor:
     def thresholds(self) -> dict[str, float]:
         """Every trip threshold by cause (m for the unit, N and N m for the F/T)."""
         out = {"opr-x": self._lateral, "opr-y": self._lateral, "opr-z": self._axial}
-        out.update({f"ft-{axis}": limit for axis, limit in zip(FT_AXES, self._ft_limit, strict=True)})
+        out.update(
+            {f"ft-{axis}": limit for axis, limit in zip(FT_AXES, self._ft_limit, strict=True)}
+        )
         return out
 
     def check(

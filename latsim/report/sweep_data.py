@@ -392,9 +392,7 @@ def read_summary_record(sweep_dir: str | Path) -> SummaryRecord | None:
     )
 
 
-def trace_paths(
-    sweep_dir: str | Path, run_ids: frozenset[str] | None = None
-) -> tuple[Path, ...]:
+def trace_paths(sweep_dir: str | Path, run_ids: frozenset[str] | None = None) -> tuple[Path, ...]:
     """``DIR/runs/*.parquet`` without hidden (temporary) files, sorted by name; only the
     runs in *run_ids* when given (traces of runs no longer in the sweep are left out)."""
     runs = Path(sweep_dir) / RUNS_DIR

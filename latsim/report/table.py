@@ -350,9 +350,10 @@ def claim_lines(table: MedianTable) -> list[str]:
 
 LEGEND: Final[str] = (
     "Legend. Values are medians. Ref. = median over the successful demonstrations. "
-    "Rollout medians include every rollout of a cell, failed ones (timed out or stopped) too, measured "
-    "up to where they stopped (the paper kept all rollouts; all of its 180 succeeded); see "
-    "the success rates below. NaN metric values (no contact above 5 N) are left out of a "
+    "Rollout medians include every rollout of a cell, failed ones (timed out or stopped) "
+    "too, measured up to where they stopped (the paper kept all rollouts; all of its 180 "
+    "succeeded); see the failures and success rates below. NaN metric values (no contact "
+    "above 5 N) are left out of a "
     "median; " + MISSING + " marks a cell without values. **Bold**: per metric and latency, "
     "the median closest to Ref. (ties all bold). Stars beside BE and NAE: LAE vs that "
     "baseline, two-sided Mann-Whitney U on the rollout values, Bonferroni corrected over the "

@@ -31,13 +31,12 @@ import numpy as np
 import simpy
 
 from latsim.chunk import FloatArray
-from latsim.sim.sensors import BoolArray
 from latsim.clock import SimClock
 from latsim.plant import ContactSnapshot, Plant, PlantParams
 from latsim.sim.devices import CellPort, Device, RobotView, RunOutcome, spawn_generators
 from latsim.sim.realtime import RealtimeMonitor
 from latsim.sim.scenario import Scenario
-from latsim.sim.sensors import SimulatedSensors
+from latsim.sim.sensors import BoolArray, SimulatedSensors
 from latsim.ticks import ceil_ticks
 from latsim.trace import TraceRecorder
 

@@ -180,9 +180,7 @@ def run_rollout(
         add_compute_time=scenario.inference.add_compute_time,
     )
     env = realtime_environment() if realtime else None
-    monitor = (
-        None if env is None else RealtimeMonitor(env, scenario.controller.sample_rate_s)
-    )
+    monitor = None if env is None else RealtimeMonitor(env, scenario.controller.sample_rate_s)
     cell = Cell(scenario, seed, device, env=env, render_camera=render_camera, realtime=monitor)
     outcome = cell.run()
     report = None if monitor is None else monitor.report(outcome.end_s)

@@ -5,8 +5,8 @@ at ``centre + k * spread`` for ``k`` in :data:`OFFSETS` (symmetric, so the media
 is the centre exactly). Exceptions, to test the rules:
 
 - BE at 300 ms: the rollout with the largest offset failed (``success`` False, reason
-  ``protective-stop``); it stays in the median, which therefore is still the centre (without it the median would be
-  ``centre - 0.5 * spread``).
+  ``protective-stop``); it stays in the median, which therefore is still the centre
+  (without it the median would be ``centre - 0.5 * spread``).
 - LAE at 100 ms: the rollout with the smallest offset has no contact force (NaN); the
   contact-force median of the other five is ``centre + 0.5 * spread``.
 - Demonstrations: four successful ones with the values of :data:`DEMOS`, and a failed one

@@ -150,7 +150,14 @@ def test_failures_per_cell_count_stops_and_timeouts(built_sweep: Path) -> None:
     assert lines.index("### Rollouts per cell") > start > lines.index("## This sweep")
     table = [line for line in lines[start:] if line.startswith("|")]
     header = [c.strip() for c in table[0].strip("|").split("|")]
-    assert header == ["Strategy", "Inference latency", "Runs", "Seated", "Protective stop", "Timeout"]
+    assert header == [
+        "Strategy",
+        "Inference latency",
+        "Runs",
+        "Seated",
+        "Protective stop",
+        "Timeout",
+    ]
     rows = {
         tuple(cells[:2]): cells[2:]
         for cells in ([c.strip() for c in line.strip("|").split("|")] for line in table[2:8])
