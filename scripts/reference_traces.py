@@ -111,13 +111,21 @@ def main() -> int:
             # the stopped run's last feedback row is the stopped state at the stop instant,
             # which the reference never recorded: compare what both ran before the stop
             new = new[new["t"] < t_stop].reset_index(drop=True)
-            reference = reference[reference["t"] < t_stop].reset_index(drop=True)
+            # an inference in flight at the stop never arrives in the stopped run, so its
+            # row (stamped with its start, recorded at its arrival) exists only in the reference
+            in_flight = (reference["stream"] == "inference") & (reference["t_arrival"] >= t_stop)
+            reference = reference[(reference["t"] < t_stop) & ~in_flight].reset_index(drop=True)
             stopped.append(name)
         try:
             pd.testing.assert_frame_equal(new, reference, check_exact=True)
         except AssertionError as exc:
             failures.append(name)
             print(f"DIFFERS {name}: {str(exc).splitlines()[0]}", file=sys.stderr)
+            for stream in sorted(set(reference["stream"]) | set(new["stream"])):
+                a = new[new["stream"] == stream].reset_index(drop=True)
+                b = reference[reference["stream"] == stream].reset_index(drop=True)
+                if not a.equals(b):
+                    print(f"  stream {stream}: {len(a)} rows, reference {len(b)}", file=sys.stderr)
     if stopped:
         print(f"{len(stopped)} runs ended at a protective stop (compared before it): {stopped}")
     if failures:

@@ -13,10 +13,14 @@ from hypothesis import strategies as st
 from latsim.errors import ConfigError
 from latsim.geometry import gravity_wrench_in_sensor
 from latsim.plant import Plant, PlantParams
+from latsim.plant.safety import ProtectiveStopParams
 from latsim.sim.cell import plant_params
 from latsim.sim.scenario import load
 
-PARAMS = plant_params(load(Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"))
+PAPER = plant_params(load(Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"))
+PARAMS = replace(PAPER, safety=ProtectiveStopParams(enabled=False))
+"""The paper's plant without its protective stop: the setpoint path below presses 20 mm into
+the floor, past the unit's 10 mm stroke, which would stop the robot."""
 
 
 def make_plant(params: PlantParams = PARAMS, seed: int = 0) -> Plant:
@@ -29,6 +33,26 @@ def setpoint(k: int) -> list[float]:
     x0, y0, z0 = PARAMS.start_tcp_m
     s = min(k / 400, 1.0)
     return [x0 + 0.12 * s, y0, z0 - 0.27 * min(2 * s, 1.0)]
+
+
+def test_a_protective_stop_freezes_stepped_and_lazy_plants_at_the_same_cycle() -> None:
+    stepped, lazy = make_plant(PAPER), make_plant(PAPER)
+    cycles_per_sample = stepped.sample_ticks // stepped.cycle_ticks
+    for k in range(700):
+        for plant in (stepped, lazy):
+            plant.set_setpoint(setpoint(k))
+        for _ in range(cycles_per_sample):
+            stepped.step_cycle()
+        lazy.advance_to_tick((k + 1) * lazy.sample_ticks)
+    assert stepped.stop is not None
+    assert stepped.stop == lazy.stop
+    assert stepped.stop.cause == "opr-z"  # pressed straight down past the axial stroke
+    assert stepped.time_s == lazy.time_s == stepped.stop.t_s < 700 * 0.012
+    assert stepped.stop.value >= stepped.stop.limit
+    position = stepped.position
+    stepped.step_cycle()  # the robot stands still
+    assert stepped.position == position
+    assert stepped.time_s == stepped.stop.t_s
 
 
 def test_stepping_once_per_controller_cycle_equals_advancing_lazily() -> None:
