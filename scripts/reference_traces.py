@@ -113,7 +113,9 @@ def main() -> int:
             new = new[new["t"] < t_stop].reset_index(drop=True)
             # an inference in flight at the stop never arrives in the stopped run, so its
             # row (stamped with its start, recorded at its arrival) exists only in the reference
-            in_flight = (reference["stream"] == "inference") & (reference["t_arrival"] >= t_stop)
+            in_flight = reference["stream"] == "inference"
+            if "t_arrival" in reference.columns:
+                in_flight &= reference["t_arrival"] >= t_stop
             reference = reference[(reference["t"] < t_stop) & ~in_flight].reset_index(drop=True)
             stopped.append(name)
         try:
