@@ -26,7 +26,7 @@ from __future__ import annotations
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -97,9 +97,9 @@ class InferenceResult:
     compute_s: float
 
 
-@dataclass(frozen=True, slots=True, eq=False)
-class Cycle:
-    """What to do at one command cycle.
+class Cycle(NamedTuple):
+    """What to do at one command cycle (an immutable named tuple: one per cycle, built in
+    one call).
 
     :param command: the executor's command (its target may be ``None``: send nothing).
     :param inference: an inference to start now, or ``None``.

@@ -167,6 +167,6 @@ def _finite(name: str, value: npt.ArrayLike) -> FloatArray:
         array = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise DataError(f"{name} must be a numeric array, got {value!r}") from exc
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():  # the array method: np.all's dispatch costs more
         raise DataError(f"{name} must be finite, got {array}")
     return array

@@ -212,6 +212,16 @@ class StreamBuffer:
                 f"stream {self.name!r} holds frames; extend needs a vector stream "
                 "(StreamBuffer(name, dim)), append frames one by one"
             )
+        if (
+            isinstance(t_capture, list)
+            and isinstance(t_receive, list)
+            and isinstance(values, list)
+            and self._plain_rows_ok(t_capture, t_receive, values)
+        ):
+            # a handful of received samples as plain floats: checked in Python, which on
+            # rows this few is several times cheaper than numpy calls
+            self._push_rows(t_capture, t_receive, values, len(t_capture))
+            return
         t = np.asarray(t_capture, dtype=np.float64)
         r = np.asarray(t_receive, dtype=np.float64)
         v = np.asarray(values, dtype=np.float64)
@@ -229,13 +239,43 @@ class StreamBuffer:
         if not np.isfinite(v).all():
             row = int(np.argwhere(~np.isfinite(v))[0, 0])
             raise DataError(f"stream {self.name!r}: expected finite values, got {v[row]}")
+        self._push_rows(t, r, v, n)
+
+    _PLAIN_ROWS = 64
+    """Up to this many rows of plain floats are checked in Python by :meth:`extend`."""
+
+    def _plain_rows_ok(self, t: list[Any], r: list[Any], v: list[Any]) -> bool:
+        """Whether small lists of numbers are valid rows (False: let numpy check them, and
+        say what is wrong)."""
+        n, dim, isfinite = len(t), self._dim, math.isfinite
+        if n > self._PLAIN_ROWS or len(r) != n or len(v) != n:
+            return False
+        last = self._last_time
+        try:
+            for i in range(n):
+                tc, tr, row = t[i], r[i], v[i]
+                # a sum is finite only if every term is (inf - inf is nan)
+                if not (tc > last and tr >= tc and isfinite(tr) and isfinite(tc)):
+                    return False
+                if len(row) != dim or not isfinite(sum(row)):
+                    return False
+                last = tc
+        except TypeError:
+            return False
+        return True
+
+    def _push_rows(self, t: Any, r: Any, v: Any, n: int) -> None:
+        """Store *n* checked rows after the last sample."""
+        if n == 0:
+            return
         self._reserve(n)
         start, stop = self._stop, self._stop + n
+        assert self._v is not None
         self._t[start:stop] = t
         self._r[start:stop] = r
         self._v[start:stop] = v
         self._stop = stop
-        self._last_time = float(t[-1])
+        self._last_time = float(self._t[stop - 1])
         if self._keep_last is not None and stop - self._start > self._keep_last:
             excess = stop - self._start - self._keep_last
             self._start += excess

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 import simpy
@@ -32,12 +32,12 @@ def spawn_generators(seed: int) -> dict[str, np.random.Generator]:
     return dict(zip(RNG_STREAMS, children, strict=True))
 
 
-@dataclass(frozen=True, slots=True)
-class RobotView:
+class RobotView(NamedTuple):
     """What a device sees of the robot at one EGM cycle (feedback of that cycle).
 
     The contact fields are the simulated operator's senses (it watches and feels the
-    stud); an executor device ignores them.
+    stud); an executor device ignores them. An immutable named tuple: one is built every
+    EGM cycle, and a tuple is built in one call.
     """
 
     t: float

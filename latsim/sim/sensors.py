@@ -77,6 +77,7 @@ class SimulatedSensors:
         """What every frame so far was filmed from, by frame index."""
         self._frames_sent = 0
         self._frame_s = plant.frame_ticks / TICKS_PER_SECOND
+        self._gravity: tuple[float, ...] = tuple(plant.gravity_in_sensor.tolist())
         self._rendered: dict[int, None] = {}
 
     # -- capture (called by the cell's processes) ---------------------------------------
@@ -113,7 +114,7 @@ class SimulatedSensors:
             last += 1
         if last > first:
             captured = times[first:last]
-            rows = [(*tcp, *TOOL_QUATERNION) for tcp in self.pose_values[first:last]]
+            rows = [tcp + TOOL_QUATERNION for tcp in self.pose_values[first:last]]
             buffer.extend(captured, [t + latency for t in captured], rows)
             self._poses_sent = last
 
@@ -130,10 +131,15 @@ class SimulatedSensors:
         while pending and pending[0][0] <= limit:
             received.append(pending.popleft())
         if received:
+            # plain float subtraction: the same IEEE numbers as numpy's, fewer calls
+            g0, g1, g2, g3, g4, g5 = self._gravity
             buffer.extend(
                 [t_capture for _, t_capture, _ in received],
                 [t_receive for t_receive, _, _ in received],
-                np.array([wrench for _, _, wrench in received]) - self._plant.gravity_in_sensor,
+                [
+                    (w[0] - g0, w[1] - g1, w[2] - g2, w[3] - g3, w[4] - g4, w[5] - g5)
+                    for _, _, w in received
+                ],
             )
 
     def latest_frame_index(self, now: float) -> int | None:

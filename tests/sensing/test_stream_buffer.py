@@ -203,10 +203,12 @@ def test_a_lazy_frame_checks_its_times_and_its_image() -> None:
     batches=st.lists(st.integers(min_value=0, max_value=9), min_size=1, max_size=12),
     keep=st.one_of(st.none(), st.integers(min_value=1, max_value=7)),
     capacity=st.integers(min_value=1, max_value=5),
+    arrays=st.booleans(),
 )
 def test_extend_is_append_sample_row_by_row(
-    batches: list[int], keep: int | None, capacity: int
+    batches: list[int], keep: int | None, capacity: int, arrays: bool
 ) -> None:
+    # lists of floats take extend's plain-Python checks, arrays numpy's: the same result
     bulk = StreamBuffer("s", 2, keep_last=keep, capacity=capacity)
     one = StreamBuffer("s", 2, keep_last=keep, capacity=capacity)
     k = 0
@@ -214,7 +216,10 @@ def test_extend_is_append_sample_row_by_row(
         t = [0.012 * (k + i) for i in range(n)]
         r = [x + 0.008 for x in t]
         v = [[0.1 * (k + i), -1.0 * (k + i)] for i in range(n)]
-        bulk.extend(t, r, v)
+        if arrays:
+            bulk.extend(np.array(t), np.array(r), np.array(v).reshape(n, 2))
+        else:
+            bulk.extend(t, r, v)
         for row in zip(t, r, v, strict=True):
             one.append_sample(*row)
         k += n
@@ -237,6 +242,8 @@ def test_extend_appends_nothing_when_a_row_is_wrong() -> None:
         with pytest.raises(error, match=message):
             buffer.extend(t, r, v)
         assert buffer.times.tolist() == [0.0, 1.0]
+    buffer.extend([2.0, 3.0], [2, 3], [[1], [2]])  # ints: checked by numpy, appended
+    assert buffer.values[-2:].tolist() == [[1.0], [2.0]]
     with pytest.raises(DataError, match="append frames one by one"):
         StreamBuffer("camera").extend([0.0], [0.0], [[0.0]])
 
