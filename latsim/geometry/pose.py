@@ -23,7 +23,6 @@ from latsim.geometry.quaternion import (
     matrix_to_quat_batch,
     matrix_to_quat_floats,
     quat_to_matrix_batch,
-    quat_to_matrix_floats,
 )
 from latsim.geometry.rotation6d import (
     DEGENERACY_EPS,
@@ -65,8 +64,26 @@ def pose7_to_pose9(p7: npt.ArrayLike, quat_tol: float = QUATERNION_NORM_TOL) -> 
             f"7D pose quaternion (qw, qx, qy, qz) must have unit norm (within {quat_tol}), "
             f"found {[w, x, y, z]} with norm {n:.6g}"
         )
-    R = quat_to_matrix_floats(w / n, x / n, y / n, z / n)
-    return np.array((px, py, pz, *R[:, 0], *R[:, 1]), dtype=np.float64)
+    # the first two columns of quat_to_matrix_floats(w / n, ...), term for term (the same
+    # floats): this runs for every observation, and the 3 x 3 array is not needed
+    w, x, y, z = w / n, x / n, y / n, z / n
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return np.array(
+        (
+            px,
+            py,
+            pz,
+            1.0 - 2.0 * (yy + zz),
+            2.0 * (xy + wz),
+            2.0 * (xz - wy),
+            2.0 * (xy - wz),
+            1.0 - 2.0 * (xx + zz),
+            2.0 * (yz + wx),
+        ),
+        dtype=np.float64,
+    )
 
 
 def pose7_to_pose9_batch(p7: npt.ArrayLike, quat_tol: float = QUATERNION_NORM_TOL) -> FloatArray:

@@ -13,6 +13,7 @@ by the EGM adapter.
 from __future__ import annotations
 
 from latsim.runtime.loop import (
+    FRAME_HISTORY,
     HISTORY,
     PAPER_STREAMS,
     Cycle,
@@ -24,6 +25,7 @@ from latsim.runtime.loop import (
 from latsim.runtime.ports import MeasurementSource
 
 __all__ = [
+    "FRAME_HISTORY",
     "HISTORY",
     "PAPER_STREAMS",
     "Cycle",

@@ -54,8 +54,12 @@ dimension, or ``None`` for frames. Pose as EGM sends it ``(x, y, z, qw, qx, qy, 
 wrench gravity-compensated, in the sensor frame; camera frames."""
 
 HISTORY = 256
-"""Samples a runtime keeps per stream (it needs only the newest; a long session must not
-grow without bound)."""
+"""Samples a runtime keeps per vector stream (it needs only the newest; a long session must
+not grow without bound)."""
+
+FRAME_HISTORY = 4
+"""Frames a runtime keeps: few, since a used frame holds its image (230 kB at 320 x 240),
+and holding many would keep the memory of every rendered frame from being reused."""
 
 
 def record_command(
@@ -122,7 +126,7 @@ class Runtime:
     :param streams: per modality, the raw stream's vector dimension (``None``: frames).
     :param blank: modalities fed a constant zero vector instead of a stream (the
         simulated cell without its camera).
-    :param history: samples kept per stream.
+    :param history: samples kept per vector stream (frames: :data:`FRAME_HISTORY`).
     """
 
     def __init__(
@@ -158,7 +162,11 @@ class Runtime:
             zeros.setflags(write=False)
             self._fixed[name] = zeros
         self._buffers: dict[str, StreamBuffer] = {
-            name: StreamBuffer(name, streams[name], keep_last=history)
+            name: StreamBuffer(
+                name,
+                streams[name],
+                keep_last=history if streams[name] is not None else FRAME_HISTORY,
+            )
             for name in layout.names
             if name not in self._fixed
         }
@@ -308,6 +316,7 @@ class Runtime:
 
 
 __all__ = [
+    "FRAME_HISTORY",
     "HISTORY",
     "PAPER_STREAMS",
     "Cycle",

@@ -160,3 +160,19 @@ def test_projection_accepts_lists_and_returns_new_arrays() -> None:
     np.testing.assert_allclose(out, [0, 0, 0, 1, 0, 0, 0, 1, 0])
     np.testing.assert_allclose(project_pose9([0, 0, 0, 2, 0, 0, 1, 1, 0]), out)
     np.testing.assert_allclose(pose9_from_matrix(se3_from_rp(np.eye(3), [1, 2, 3]))[:3], [1, 2, 3])
+
+
+@given(pose7s, st.floats(0.9995, 1.0005))
+def test_pose7_to_pose9_is_the_first_two_matrix_columns_bit_for_bit(
+    p7: np.ndarray, scale: float
+) -> None:
+    # pose7_to_pose9 writes the columns out term for term instead of building the matrix;
+    # the observations of every recorded trace depend on it giving the very same floats
+    from latsim.geometry.quaternion import quat_to_matrix_floats
+
+    p7 = np.concatenate((p7[:3], p7[3:] * scale))
+    w, x, y, z = p7[3:].tolist()
+    n = float(np.sqrt(w * w + x * x + y * y + z * z))
+    R = quat_to_matrix_floats(w / n, x / n, y / n, z / n)
+    expected = np.array((*p7[:3], *R[:, 0], *R[:, 1]))
+    assert pose7_to_pose9(p7).tobytes() == expected.tobytes()
