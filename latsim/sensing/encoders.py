@@ -18,14 +18,22 @@ When it shrinks by a factor that is not an integer along both axes (320 x 240 ->
 10/3 and 5/2), OpenCV's area code sums in float32 for ``uint8`` and for float32 pixels
 alike (``resizeArea_<uchar, float>`` and ``<float, float>`` in ``imgproc/src/resize.cpp``:
 the same weights, the same order of ``sum += pixel * weight``), and the ``uint8`` version,
-which converts each pixel as it reads it, is the slower one. Such frames are therefore
-converted to float32 first, resized, and rounded to ``uint8`` as its ``saturate_cast``
-rounds (half to even, clamped): the same bytes, in about 90 % of the time.
+which converts each pixel as it reads it, is the slower one. BGR frames whose weights share
+a small denominator (the camera's 320 x 240: tenths along x, fifths along y, so every mean
+is ``n / 50``) are shrunk by a compiled kernel in exact integers
+(:func:`latsim.sensing._hog_kernel.area_resize`): a mean that is not halfway between two
+grey levels rounds as OpenCV's float32 sum of it does (they differ by under 3e-3; such a
+mean is at least 1 / (2 * 64) from the halfway point), and at the 2 % of pixels that are exactly
+halfway the kernel replays OpenCV's float32 sums for that pixel alone (about a quarter of
+those round the other way than half-to-even would). Other frames are converted to float32
+first, resized by OpenCV, and rounded to ``uint8`` as its ``saturate_cast`` rounds (half to
+even, clamped): the same bytes either way.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 from typing import Any, Final
 
 import cv2
@@ -156,10 +164,112 @@ def _resize_area(image: npt.NDArray[np.uint8], width: int, height: int) -> npt.N
     size = (width, height)
     if not _opencv_uses_general_area(image.shape[1], image.shape[0], width, height):
         return np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
+    pixels = image if image.ndim == 3 else image[:, :, np.newaxis]
+    tables = _area_tables(image.shape[1], image.shape[0], pixels.shape[2], width, height)
+    if tables is not None:
+        from latsim.sensing._hog_kernel import area_resize
+
+        resized = area_resize(pixels, tables)
+        # like cv2.resize: one channel comes back 2-D, (H, W, 1) included
+        return resized[:, :, 0] if resized.shape[2] == 1 else resized
     sums = cv2.resize(image.astype(np.float32), size, interpolation=cv2.INTER_AREA)
     np.rint(sums, out=sums)  # saturate_cast<uchar>(float): half to even, then clamped
     np.clip(sums, 0.0, 255.0, out=sums)
     return sums.astype(np.uint8)
+
+
+_MAX_DENOMINATOR: Final = 64
+"""Largest common denominator of the area weights that the exact integer resize takes: the
+float32 sums stay within 3e-3 of the exact means, well inside the 1 / (2 * 64) that
+separates a mean which is not a tie from the nearest half grey level."""
+
+
+def _area_table(
+    src: int, dst: int
+) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float32], int]:
+    """One axis of OpenCV's general INTER_AREA table (``computeResizeAreaTab``): per
+    destination pixel the offsets into the source pixels and their float32 weights, and the
+    axis's unit: the source size over ``gcd(src, dst)``, in which every weight is whole."""
+    scale = 1.0 / (dst / src)  # cv::resize: scale = 1 / inv_scale, inv_scale = dst / src
+    offsets, sources, weights = [0], [], []
+    for d in range(dst):
+        fs1 = d * scale
+        fs2 = fs1 + scale
+        cell = min(scale, src - fs1)
+        s1, s2 = math.ceil(fs1), math.floor(fs2)
+        s2 = min(s2, src - 1)
+        s1 = min(s1, s2)
+        if s1 - fs1 > 1e-3:
+            sources.append(s1 - 1)
+            weights.append((s1 - fs1) / cell)
+        for s in range(s1, s2):
+            sources.append(s)
+            weights.append(1.0 / cell)
+        if fs2 - s2 > 1e-3:
+            sources.append(s2)
+            weights.append(min(min(fs2 - s2, 1.0), cell) / cell)
+        offsets.append(len(sources))
+    return (
+        np.array(offsets, dtype=np.intp),
+        np.array(sources, dtype=np.intp),
+        np.array(weights, dtype=np.float64).astype(np.float32),
+        src // math.gcd(src, dst),
+    )
+
+
+@functools.cache
+def _area_tables(
+    src_w: int, src_h: int, channels: int, dst_w: int, dst_h: int
+) -> tuple[npt.NDArray[Any], ...] | None:
+    """The tables of :func:`latsim.sensing._hog_kernel.area_resize`, or None where the
+    weights have no small common denominator (OpenCV's float32 path is used there).
+
+    Every weight of OpenCV's table is a whole number of units ``1 / unit`` (within float32
+    rounding): a destination pixel's exact mean is then ``n / (unit_x * unit_y)`` with an
+    integer ``n``, and its rounded value is OpenCV's unless the mean is exactly halfway
+    between two grey levels, where the kernel replays OpenCV's float32 sums.
+    """
+    x_offsets, x_sources, x_weights, x_unit = _area_table(src_w, dst_w)
+    y_offsets, y_sources, y_weights, y_unit = _area_table(src_h, dst_h)
+    denominator = x_unit * y_unit
+    if denominator > _MAX_DENOMINATOR or channels != 3:
+        return None
+    units = []
+    for weights, unit in ((x_weights, x_unit), (y_weights, y_unit)):
+        whole = np.rint(weights.astype(np.float64) * unit)
+        if not np.all(np.abs(weights * unit - whole) <= 1e-5 * unit) or np.any(whole < 1):
+            return None
+        units.append(whole.astype(np.int32))
+    x_units, y_units = units
+    # the columns' taps padded to the same count per output, at least 4 (zero weights on
+    # the padding: each adds nothing)
+    counts = np.diff(x_offsets)
+    n_taps = max(4, int(counts.max()))
+    taps = np.zeros((n_taps, dst_w), dtype=np.intp)
+    tap_units = np.zeros((n_taps, dst_w), dtype=np.int64)
+    for d in range(dst_w):
+        for m, k in enumerate(range(int(x_offsets[d]), int(x_offsets[d + 1]))):
+            taps[m, d] = x_sources[k]
+            tap_units[m, d] = x_units[k]
+    # n -> n / denominator rounded (no ties), -1 where n / denominator is a tie
+    n = np.arange(255 * denominator + 1)
+    rounded = ((2 * n + denominator) // (2 * denominator)).astype(np.int16)
+    rounded[2 * (n % denominator) == denominator] = -1
+    tables = (
+        y_offsets,
+        y_sources,
+        y_units,
+        taps,
+        tap_units,
+        rounded,
+        x_offsets,
+        x_sources,
+        x_weights,
+        y_weights,
+    )
+    for table in tables:
+        table.setflags(write=False)
+    return tables
 
 
 def _finite(name: str, value: npt.ArrayLike) -> FloatArray:

@@ -176,10 +176,17 @@ def _blocks_of(
 
 
 def compile_kernels() -> None:
-    """Compile (or load from numba's on-disk cache) the compiled HOG kernel now: a parent
-    calls it before forking workers, which then inherit it instead of each compiling it."""
-    # the real call: the tables are read-only arrays, another type to numba than writable
+    """Compile (or load from numba's on-disk cache) the compiled HOG kernels now: a parent
+    calls it before forking workers, which then inherit them instead of each compiling them.
+
+    The HOG cell sums and the camera frame's resize (:func:`latsim.sensing.encoders.hog_input`)
+    both: one paper-size BGR frame is encoded.
+    """
+    from latsim.sensing.encoders import encode_image_hog
+
+    # the real calls: the tables are read-only arrays, another type to numba than writable
     hog_descriptor(np.zeros((HOG_PIXELS_PER_CELL[0] * 2, HOG_PIXELS_PER_CELL[1] * 2), np.uint8))
+    encode_image_hog(np.zeros((240, 320, 3), np.uint8))
 
 
 def _smallest_uint(count: int) -> type[np.integer[Any]]:

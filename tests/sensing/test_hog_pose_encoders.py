@@ -19,7 +19,7 @@ from latsim.sensing import (
     encode_wrench,
     hog_input,
 )
-from latsim.sensing.encoders import _opencv_uses_general_area, _resize_area
+from latsim.sensing.encoders import _area_tables, _opencv_uses_general_area, _resize_area
 
 
 def test_hog_of_a_320x240_bgr_frame_has_600_dims() -> None:
@@ -162,3 +162,44 @@ def test_pose_and_wrench_validation() -> None:
         encode_wrench(np.zeros(3))
     with pytest.raises(DataError, match="finite"):
         encode_wrench([0, 0, 0, 0, 0, math.nan])
+
+
+def _exact_area_sums(image: np.ndarray) -> np.ndarray:
+    """The integer numerators of the 320 x 240 -> 96 x 96 area means (denominator 50)."""
+    tables = _area_tables(320, 240, 3, 96, 96)
+    assert tables is not None
+    y_offsets, y_sources, y_units, taps, tap_units = tables[:5]
+    pixels = image.astype(np.int64)
+    rows = np.stack(
+        [
+            sum(y_units[j] * pixels[y_sources[j]] for j in range(y_offsets[d], y_offsets[d + 1]))
+            for d in range(96)
+        ]
+    )
+    return np.asarray(
+        sum(tap_units[m][None, :, None] * rows[:, taps[m], :] for m in range(taps.shape[0]))
+    )
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_camera_frames_shrink_by_exact_integer_sums_and_opencvs_float32_ties(seed: int) -> None:
+    # 320 x 240 -> 96 x 96: every weight is a whole number of 1/10 (x) and 1/5 (y), so a
+    # mean is n / 50. Away from ties its rounding is exact; at a tie (n = 50 k + 25) the
+    # float32 sums OpenCV computes round it up or down, and only their replay gets it right.
+    image = np.random.default_rng(seed).integers(0, 256, (240, 320, 3), dtype=np.uint8)
+    n = _exact_area_sums(image)
+    want = cv2.resize(image, (96, 96), interpolation=cv2.INTER_AREA)
+    tie = n % 50 == 25
+    up, down = want[tie].astype(np.int64) * 50 > n[tie], want[tie].astype(np.int64) * 50 < n[tie]
+    assert up.sum() > 50  # both ways, and not as half-to-even says
+    assert down.sum() > 50
+    assert np.any(np.rint(n[tie] / 50) != want[tie])
+    np.testing.assert_array_equal(_resize_area(image, 96, 96), want)
+
+
+def test_the_integer_resize_is_taken_for_three_channels_and_small_denominators() -> None:
+    assert _area_tables(320, 240, 3, 96, 96) is not None  # the camera frame
+    assert _area_tables(100, 96, 3, 96, 96) is not None  # 25/24 along x: denominator 25
+    assert _area_tables(320, 240, 1, 96, 96) is None  # grey and BGRA: OpenCV's float path
+    assert _area_tables(320, 240, 4, 96, 96) is None
+    assert _area_tables(301, 97, 3, 96, 96) is None  # denominator 301 * 97
