@@ -727,12 +727,26 @@ def held_stud_box(
     if not (math.isfinite(length_m) and length_m > 0.0):
         raise ConfigError(f"held_stud_box length_m must be finite and > 0, got {length_m}")
     center = T[:3, 3] + T[:3, :3] @ np.array([0.0, 0.0, length_m / 2.0])
-    return Box(
-        tuple(center.tolist()),
-        (width_m, depth_m, length_m),
-        T[:3, :3],
-        color,
-    )
+    # The stud keeps its size, rotation and colour from frame to frame: validated once
+    # (a Box at the origin), then only moved (the centre is finite: as_se3 checked T).
+    key = (T[:3, :3].tobytes(), width_m, depth_m, length_m, tuple(color))
+    template = _HELD_STUDS.get(key)
+    if template is None:
+        template = Box((0.0, 0.0, 0.0), (width_m, depth_m, length_m), T[:3, :3], color)
+        if len(_HELD_STUDS) >= _HELD_STUDS_KEPT:
+            _HELD_STUDS.clear()
+        _HELD_STUDS[key] = template
+    box = object.__new__(Box)
+    object.__setattr__(box, "center", tuple(center.tolist()))
+    for name in ("size", "rotation", "color", "layer"):
+        object.__setattr__(box, name, getattr(template, name))
+    return box
+
+
+_HELD_STUDS: dict[tuple[object, ...], Box] = {}
+"""Validated held-stud boxes at the origin, by rotation bytes, size and colour."""
+_HELD_STUDS_KEPT: Final[int] = 64
+"""At most this many are kept (a stud that rotates would otherwise fill the dict)."""
 
 
 @dataclass(frozen=True, slots=True)

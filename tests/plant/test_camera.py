@@ -394,3 +394,20 @@ def test_noise_field_is_the_rounded_scaled_normals_split_by_sign(noise_std: floa
     if noise_std > 100.0:
         assert positive.max() == 255
         assert negative.max() == 255
+
+
+def test_held_stud_boxes_equal_freshly_validated_boxes_frame_after_frame() -> None:
+    rng = np.random.default_rng(5)
+    for k in range(20):
+        T = np.eye(4)
+        if k % 2:  # a few rotated studs, each seen twice (the validated one is reused)
+            T[:3, :3] = so3_exp(np.array([0.0, 0.0, 0.1 * (k % 4)]))
+        T[:3, 3] = rng.normal(size=3)
+        box = held_stud_box(T, length_m=0.3)
+        center = T[:3, 3] + T[:3, :3] @ np.array([0.0, 0.0, 0.15])
+        assert box == Box(tuple(center.tolist()), (0.045, 0.095, 0.3), T[:3, :3], (110, 165, 205))
+    skewed = np.eye(4)
+    skewed[0, 1] = 0.5
+    for _ in range(2):
+        with pytest.raises(ConfigError, match="rotation"):
+            held_stud_box(skewed)
