@@ -252,6 +252,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     report.add_argument("sweep_dir", type=Path, metavar="DIR")
     report.add_argument(
+        "--jobs",
+        type=integer(1),
+        default=None,
+        help="worker processes reading the traces and drawing the figures, >= 1 "
+        "(default: CPUs); the report does not depend on it",
+    )
+    report.add_argument(
         "--curves",
         action="store_true",
         help="write the latency-curve report from DIR/summary.csv alone: a figure per metric "
@@ -326,7 +333,7 @@ def _sweep(args: argparse.Namespace) -> int:
         f"summary in {out / 'summary.csv'}"
     )
     if not args.no_report:
-        return _report(argparse.Namespace(sweep_dir=out))
+        return _report(argparse.Namespace(sweep_dir=out, jobs=args.jobs))
     return 0
 
 
@@ -366,7 +373,11 @@ def _report(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
             curves = True
-    paths = (build_curve_report if curves else build_report)(args.sweep_dir).paths()
+    jobs = getattr(args, "jobs", None)
+    if curves:
+        paths = build_curve_report(args.sweep_dir).paths()
+    else:
+        paths = build_report(args.sweep_dir, jobs=jobs).paths()
     print(f"report written: {', '.join(str(p) for p in paths)}")
     return 0
 

@@ -27,6 +27,7 @@ of the ``wrench`` samples (the 60 Hz stream may end up to one period before ``en
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any, Final, Literal
 
@@ -125,20 +126,56 @@ def _require(metadata: dict[str, Any], key: str) -> Any:
     return metadata[key]
 
 
-def _columns(trace: Trace, stream: str, names: tuple[str, ...]) -> tuple[FloatArray, FloatArray]:
-    if "stream" not in trace.table.columns or not (trace.table["stream"] == stream).any():
+def stream_mask(trace: Trace, stream: str) -> npt.NDArray[np.bool_]:
+    """Which rows of the union table belong to *stream* (all False without a stream
+    column)."""
+    table = trace.table
+    if "stream" not in table.columns:
+        return np.zeros(len(table), dtype=np.bool_)
+    return np.asarray((table["stream"] == stream).to_numpy(dtype=np.bool_, na_value=False))
+
+
+def stream_arrays(
+    trace: Trace, mask: npt.NDArray[np.bool_], names: Sequence[str]
+) -> tuple[dict[str, FloatArray], list[str]]:
+    """Columns *names* of the rows in *mask* as float64 arrays, and the names the stream
+    lacks: those not in the table or empty (all NaN) on every row of the stream, as
+    :meth:`Trace.stream` drops them. Reads only the columns asked for (the trace's
+    ``stream()`` copies every column)."""
+    table = trace.table
+    arrays: dict[str, FloatArray] = {}
+    missing: list[str] = []
+    for name in names:
+        if name not in table.columns:
+            missing.append(name)
+            continue
+        column = table[name].to_numpy(dtype=np.float64, na_value=np.nan)[mask]
+        if column.size == 0 or bool(np.isnan(column).all()):
+            missing.append(name)
+            continue
+        arrays[name] = column
+    return arrays, missing
+
+
+def _columns(
+    trace: Trace, stream: str, names: tuple[str, ...]
+) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
+    mask = stream_mask(trace, stream)
+    if not mask.any():
         raise DataError(f"trace: expected a {stream!r} stream, found none")
-    frame = trace.stream(stream)
-    missing = [n for n in ("t", *names) if n not in frame.columns]
+    arrays, missing = stream_arrays(trace, mask, ("t", *names))
     if missing:
-        raise DataError(
-            f"trace stream {stream!r}: missing columns {missing} (have {list(frame.columns)})"
-        )
-    if len(frame) < 2:
-        raise DataError(f"trace stream {stream!r}: expected at least 2 rows, got {len(frame)}")
-    times = frame["t"].to_numpy(dtype=np.float64)
-    values = frame[list(names)].to_numpy(dtype=np.float64)
-    return times, values
+        present = [
+            c
+            for c in trace.table.columns
+            if c != "stream" and not trace.table.loc[mask, c].isna().all()
+        ]
+        raise DataError(f"trace stream {stream!r}: missing columns {missing} (have {present})")
+    rows = int(mask.sum())
+    if rows < 2:
+        raise DataError(f"trace stream {stream!r}: expected at least 2 rows, got {rows}")
+    values = np.column_stack([arrays[n] for n in names])
+    return arrays["t"], values, mask
 
 
 def _optional_time(metadata: dict[str, Any], key: str) -> float | None:
@@ -231,8 +268,8 @@ def run_signals(trace: Trace, *, payload_mass_kg: float | None = None) -> RunSig
     if mass is None:
         mass = _optional_time(metadata, "payload_mass_kg")
 
-    fb_t, tcp = _columns(trace, "feedback", ("x", "y", "z"))
-    ft_t, forces = _columns(trace, "wrench", ("fx", "fy", "fz"))
+    fb_t, tcp, feedback = _columns(trace, "feedback", ("x", "y", "z"))
+    ft_t, forces, _ = _columns(trace, "wrench", ("fx", "fy", "fz"))
     onset = _optional_time(metadata, "onset_s")
     if onset is None:
         onset = motion_onset(fb_t, tcp)
@@ -245,7 +282,7 @@ def run_signals(trace: Trace, *, payload_mass_kg: float | None = None) -> RunSig
         stop = completion
     else:
         stop = end
-    in_contact, peak_contact = _true_contact(trace, onset, stop)
+    in_contact, peak_contact = _true_contact(trace, feedback, onset, stop)
     return RunSignals(
         kind=kind,
         strategy=strategy,
@@ -393,21 +430,21 @@ _CONTACT_COLUMNS: Final[tuple[str, ...]] = (
 
 
 def _true_contact(
-    trace: Trace, start: float, stop: float
+    trace: Trace, feedback: npt.NDArray[np.bool_], start: float, stop: float
 ) -> tuple[npt.NDArray[np.bool_] | None, float]:
-    """From the ``feedback`` stream's true contact columns (the contact model's, which the
-    real cell cannot measure): per feedback row, whether the stud was in contact
-    (``normal_force > 0``), and the peak ``|contact force|`` over the feedback rows in
-    ``[start, stop]``. ``(None, nan)`` for a trace without the columns."""
-    frame = trace.stream("feedback")
-    if any(c not in frame.columns for c in _CONTACT_COLUMNS):
+    """From the ``feedback`` stream's (rows *feedback*) true contact columns (the contact
+    model's, which the real cell cannot measure): per feedback row, whether the stud was in
+    contact (``normal_force > 0``), and the peak ``|contact force|`` over the feedback rows
+    in ``[start, stop]``. ``(None, nan)`` for a trace without the columns."""
+    arrays, missing = stream_arrays(trace, feedback, ("t", *_CONTACT_COLUMNS))
+    if missing:
         return None, math.nan
-    fb_t = frame["t"].to_numpy(dtype=np.float64)
-    in_contact = np.asarray(frame["normal_force"].to_numpy(dtype=np.float64) > 0.0)
+    fb_t = arrays["t"]
+    in_contact = np.asarray(arrays["normal_force"] > 0.0)
     inside = (fb_t >= start) & (fb_t <= stop)
     if not inside.any():
         return in_contact, math.nan
-    force = frame.loc[inside, ["contact_fx", "contact_fy", "contact_fz"]].to_numpy(dtype=np.float64)
+    force = np.column_stack([arrays[c][inside] for c in ("contact_fx", "contact_fy", "contact_fz")])
     return in_contact, float(np.max(np.linalg.norm(force, axis=1)))
 
 

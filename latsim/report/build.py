@@ -30,9 +30,11 @@ listing order or a random draw.
 from __future__ import annotations
 
 import hashlib
+import os
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 import pandas as pd
 
@@ -46,25 +48,31 @@ from latsim.report.choices import (
     CHOICES_MD,
     DEMOS_MD,
     NOTES_FILE,
-    choice_table,
+    TraceChoices,
     choices_csv_text,
     choices_markdown,
+    collect_choices,
     demos_vs_paper_markdown,
     read_notes,
+    trace_choices,
 )
 from latsim.report.labels import BASELINES, REFERENCE, latency_label
 from latsim.report.progress import progress_figure
 from latsim.report.sweep_data import (
     SUMMARY_FILE,
-    load_progress,
+    RunProgress,
     middle_latency,
     read_summary,
     read_summary_record,
     rollout_latencies,
+    run_progress,
+    sort_progress,
     trace_paths,
 )
 from latsim.report.table import median_table, report_markdown
 from latsim.report.timing import pick_timing_runs, timing_figure
+from latsim.sweep.pool import InterruptiblePool
+from latsim.trace import read_trace
 
 STATS_FILE: Final[str] = "stats.csv"
 TABLE_FILE: Final[str] = "table.md"
@@ -74,6 +82,9 @@ TABLE_MAX_LATENCIES: Final[int] = 6
 """The most inference latencies a Table-1 report is built for: its table has a column per
 latency and strategy, its box plots a group and its progress figures a file per latency.
 A wider sweep (a latency curve) gets :func:`latsim.report.curves.build_curve_report`."""
+CHUNKS_PER_WORKER: Final[int] = 4
+"""The traces are read in this many batches per worker process (small enough that the
+workers finish together, large enough that sending the results back costs little)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,8 +128,47 @@ def stats_csv_text(stats: pd.DataFrame) -> str:
     return text
 
 
-def build_report(sweep_dir: str | Path) -> ReportFiles:
+def report_workers(jobs: int | None) -> int:
+    """The worker processes of a report: *jobs*, default the CPU count."""
+    return jobs if jobs is not None else max(1, os.cpu_count() or 1)
+
+
+def _batches(paths: Sequence[Path], count: int) -> list[tuple[Path, ...]]:
+    """*paths* cut into at most *count* consecutive batches of near-equal size."""
+    size = -(-len(paths) // count) if paths else 1
+    return [tuple(paths[i : i + size]) for i in range(0, len(paths), size)]
+
+
+def _read_batch(paths: tuple[Path, ...]) -> list[tuple[RunProgress, TraceChoices | None]]:
+    """Each trace read once: its task progression and its metric variants."""
+    out = []
+    for path in paths:
+        trace = read_trace(path)
+        out.append((run_progress(path, trace), trace_choices(path, trace)))
+    return out
+
+
+def _call(function: Callable[..., Any], args: tuple[Any, ...]) -> Any:
+    return function(*args)
+
+
+Task = tuple[Callable[..., Any], tuple[Any, ...]]
+"""A function and its arguments, run in the report's pool."""
+
+
+def _in_pool(pool: InterruptiblePool, tasks: Sequence[Task]) -> list[Any]:
+    """``function(*args)`` of every task in *pool*, the results in task order."""
+    results: list[Any] = [None] * len(tasks)
+    for index, result in pool.imap_unordered(_call, list(tasks)):
+        results[index] = result
+    return results
+
+
+def build_report(sweep_dir: str | Path, *, jobs: int | None = None) -> ReportFiles:
     """Build the report of the sweep in *sweep_dir* (see the module docstring).
+
+    The traces are read, and the figures drawn, in *jobs* worker processes (default: the
+    CPU count; 1: in this process); the files do not depend on it.
 
     :raises DataError: if ``summary.csv`` is missing or malformed, there are no rollouts,
         they have more than :data:`TABLE_MAX_LATENCIES` latencies, or ``runs/`` holds no
@@ -139,32 +189,47 @@ def build_report(sweep_dir: str | Path) -> ReportFiles:
             f"for the Table-1 report (at most {TABLE_MAX_LATENCIES}); build the latency-curve "
             f"report instead (latsim report DIR --curves)"
         )
-    if not trace_paths(root, run_ids):
+    paths = trace_paths(root, run_ids)
+    if not paths:
         raise DataError(f"{root}: expected run traces in runs/*.parquet, found none")
 
     stats = compare_strategies(summary, REFERENCE, BASELINES)
     table = median_table(summary)
     figures = root / FIGURES_DIR
     figures.mkdir(parents=True, exist_ok=True)
-
-    runs = load_progress(root, run_ids)
-    boxplots = boxplot_figure(
-        summary, stats, figures / "boxplots.png", table.latencies, table.strategies
-    )
-    progress = tuple(
-        progress_figure(
-            runs, latency, table.strategies, figures / f"progress_{latency_label(latency)}ms.png"
-        )
-        for latency in table.latencies
-    )
-    timing: Path | None = None
     middle = middle_latency(table.latencies)
-    if middle is not None:
-        chosen = pick_timing_runs(runs, middle, table.strategies)
-        if chosen:
-            timing = timing_figure(
-                chosen, middle, figures / f"timing_{latency_label(middle)}ms.png"
+    boxplots_png = figures / "boxplots.png"
+    progress_pngs = tuple(
+        figures / f"progress_{latency_label(latency)}ms.png" for latency in table.latencies
+    )
+    workers = report_workers(jobs)
+    with InterruptiblePool(workers if workers > 1 else 0) as pool:
+        # the box plots need no trace: drawn while the traces are read
+        first: list[Task] = [
+            (
+                boxplot_figure,
+                (summary, stats, boxplots_png, table.latencies, table.strategies),
             )
+        ]
+        batches = _batches(paths, max(1, workers) * CHUNKS_PER_WORKER)
+        first += [(_read_batch, (batch,)) for batch in batches]
+        done = _in_pool(pool, first)
+        boxplots = done[0]
+        read: list[tuple[RunProgress, TraceChoices | None]] = [
+            entry for batch in done[1:] for entry in batch
+        ]
+        runs = sort_progress([progress for progress, _ in read])
+        second: list[Task] = [
+            (progress_figure, (runs, latency, table.strategies, png))
+            for latency, png in zip(table.latencies, progress_pngs, strict=True)
+        ]
+        chosen = () if middle is None else pick_timing_runs(runs, middle, table.strategies)
+        if chosen and middle is not None:
+            png = figures / f"timing_{latency_label(middle)}ms.png"
+            second.append((timing_figure, (chosen, middle, png)))
+        drawn = _in_pool(pool, second)
+    progress = tuple(drawn[: len(progress_pngs)])
+    timing: Path | None = drawn[-1] if chosen else None
 
     links = [("Box plots of the six metrics", f"{FIGURES_DIR}/{boxplots.name}")]
     links += [
@@ -177,7 +242,9 @@ def build_report(sweep_dir: str | Path) -> ReportFiles:
         )
     stats_path = write_text_atomic(root / STATS_FILE, stats_csv_text(stats))
     table_path = write_text_atomic(root / TABLE_FILE, report_markdown(table, stats, links))
-    choices = choice_table(root, summary, table.latencies, table.strategies, run_ids)
+    choices = collect_choices(
+        [choices for _, choices in read], summary, table.latencies, table.strategies
+    )
     choices_md = write_text_atomic(root / CHOICES_MD, choices_markdown(choices))
     choices_csv = write_text_atomic(root / CHOICES_CSV, choices_csv_text(choices))
     notes = read_notes(root)

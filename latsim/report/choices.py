@@ -41,7 +41,7 @@ from latsim.metrics.trace_metrics import ContactRule, RunMetrics, run_signals
 from latsim.report.labels import METRICS, MetricSpec, latency_label, strategy_name
 from latsim.report.paper_table import published
 from latsim.report.sweep_data import trace_paths
-from latsim.trace import read_trace
+from latsim.trace import Trace, read_trace
 
 CHOICES_MD: Final[str] = "metric-choices.md"
 CHOICES_CSV: Final[str] = "metric-choices.csv"
@@ -131,57 +131,78 @@ def _same(a: float, b: float) -> bool:
     return math.isclose(a, b, rel_tol=_SAME_RTOL, abs_tol=1e-12)
 
 
-def choice_table(
-    sweep_dir: str | Path,
+@dataclass(frozen=True, slots=True)
+class TraceChoices:
+    """The metric variants of one trace, as :func:`choice_table` collects them.
+
+    :param name: the trace's file name.
+    :param group: its ``table.md`` group.
+    :param computed: per variant the run's metrics (None where the variant does not apply).
+    """
+
+    name: str
+    group: GroupKey
+    computed: Mapping[str, RunMetrics | None]
+
+
+def trace_choices(path: Path, trace: Trace) -> TraceChoices | None:
+    """Every variant's metrics of one trace (None for a failed demonstration, which no
+    group counts).
+
+    :raises DataError: naming *path* (and the variant) when a metric cannot be computed.
+    """
+    try:
+        signals = run_signals(trace)
+    except DataError as exc:
+        raise DataError(f"{path}: {exc}") from exc
+    if signals.kind == "demo" and not signals.success:
+        return None
+    group: GroupKey = ("demo", None)
+    if signals.kind != "demo":
+        group = (signals.strategy, signals.inference_latency_ms)
+    computed: dict[str, RunMetrics | None] = {}
+    for variant, choice, rule in VARIANTS:
+        if rule == "inertia" and signals.payload_mass_kg is None:
+            computed[variant] = None
+            continue
+        try:
+            computed[variant] = choice_metrics(signals, choice, contact_rule=rule)
+        except DataError as exc:
+            raise DataError(f"{path}: metric variant {variant!r}: {exc}") from exc
+    return TraceChoices(path.name, group, computed)
+
+
+def collect_choices(
+    traces: Sequence[TraceChoices | None],
     summary: pd.DataFrame,
     latencies: Sequence[float],
     strategies: Sequence[str],
-    run_ids: frozenset[str] | None = None,
 ) -> ChoiceTable:
-    """Every variant's metrics of every trace in ``DIR/runs`` (of *run_ids* when given),
-    grouped as ``table.md`` groups the summary (successful demos; all rollouts)."""
+    """The :class:`ChoiceTable` of the :func:`trace_choices` of every trace, in trace-name
+    order, checked against *summary*."""
     rows = _summary_rows(summary)
     values: dict[tuple[GroupKey, str, str], list[float]] = {}
     checked = 0
     mismatches: list[str] = []
     unmatched: list[str] = []
-    for path in trace_paths(sweep_dir, run_ids):
-        trace = read_trace(path)
-        try:
-            signals = run_signals(trace)
-        except DataError as exc:
-            raise DataError(f"{path}: {exc}") from exc
-        if signals.kind == "demo" and not signals.success:
+    for entry in traces:
+        if entry is None:
             continue
-        group: GroupKey = (
-            ("demo", None)
-            if signals.kind == "demo"
-            else (signals.strategy, signals.inference_latency_ms)
-        )
-        computed: dict[str, RunMetrics | None] = {}
-        for variant, choice, rule in VARIANTS:
-            if rule == "inertia" and signals.payload_mass_kg is None:
-                computed[variant] = None
-                continue
-            try:
-                computed[variant] = choice_metrics(signals, choice, contact_rule=rule)
-            except DataError as exc:
-                raise DataError(f"{path}: metric variant {variant!r}: {exc}") from exc
-        for variant, metrics in computed.items():
+        for variant, metrics in entry.computed.items():
             columns = ("contact_force_rms_n",) if variant in _RULE_VARIANTS else METRIC_COLUMNS
             for column in columns:
                 value = math.nan if metrics is None else float(getattr(metrics, column))
-                values.setdefault((group, variant, column), []).append(value)
-        chosen = computed["chosen"]
+                values.setdefault((entry.group, variant, column), []).append(value)
+        chosen = entry.computed["chosen"]
         assert chosen is not None
         row = rows.get(_key(chosen))
         if row is None:
-            unmatched.append(path.name)
+            unmatched.append(entry.name)
             continue
         checked += 1
         differ = [c for c in METRIC_COLUMNS if not _same(float(getattr(chosen, c)), float(row[c]))]
         if differ:
-            mismatches.append(f"{path.name}: {', '.join(differ)}")
+            mismatches.append(f"{entry.name}: {', '.join(differ)}")
     groups: list[GroupKey] = [("demo", None)]
     groups += [(s, float(v)) for v in latencies for s in strategies]
     return ChoiceTable(
@@ -191,6 +212,19 @@ def choice_table(
         mismatches=tuple(mismatches),
         unmatched=tuple(unmatched),
     )
+
+
+def choice_table(
+    sweep_dir: str | Path,
+    summary: pd.DataFrame,
+    latencies: Sequence[float],
+    strategies: Sequence[str],
+    run_ids: frozenset[str] | None = None,
+) -> ChoiceTable:
+    """Every variant's metrics of every trace in ``DIR/runs`` (of *run_ids* when given),
+    grouped as ``table.md`` groups the summary (successful demos; all rollouts)."""
+    traces = [trace_choices(p, read_trace(p)) for p in trace_paths(sweep_dir, run_ids)]
+    return collect_choices(traces, summary, latencies, strategies)
 
 
 def _group_name(group: GroupKey) -> str:

@@ -32,6 +32,7 @@ import pandas as pd
 from latsim.chunk import FloatArray
 from latsim.errors import DataError
 from latsim.metrics import FAILURE_REASONS, METRIC_COLUMNS, REASONS, SUMMARY_COLUMNS
+from latsim.metrics.trace_metrics import stream_arrays, stream_mask
 from latsim.trace import Trace, read_trace
 
 SUMMARY_FILE: Final[str] = "summary.csv"
@@ -420,12 +421,15 @@ def run_progress(path: Path, trace: Trace) -> RunProgress:
     strategy = str(metadata.get("strategy", "demo" if kind == "demo" else ""))
     if kind not in {"demo", "rollout"} or not strategy:
         raise DataError(f"{path}: metadata kind {kind!r} / strategy {strategy!r} not usable")
-    feedback = trace.stream("feedback")
-    missing = [c for c in ("t", "x", "y", "z") if c not in feedback.columns]
+    feedback = stream_mask(trace, "feedback")
+    if not feedback.any():
+        present = sorted(set(trace.table["stream"])) if "stream" in trace.table else []
+        raise DataError(f"trace has no stream 'feedback'; it has {present}")
+    arrays, missing = stream_arrays(trace, feedback, ("t", "x", "y", "z"))
     if missing:
         raise DataError(f"{path}: stream 'feedback' is missing columns {missing}")
-    t = feedback["t"].to_numpy(dtype=np.float64)
-    xyz = feedback[["x", "y", "z"]].to_numpy(dtype=np.float64)
+    t = arrays["t"]
+    xyz = np.column_stack([arrays["x"], arrays["y"], arrays["z"]])
     tau, distance = normalised_distance(t, xyz, _metadata_float(metadata, "onset_s"))
     success = _require(metadata, "success", path)
     return RunProgress(
@@ -446,7 +450,11 @@ def load_progress(
     """Task progression of every trace in ``DIR/runs`` (of *run_ids* only, when given),
     ordered by kind, strategy, latency, seed and file name (so the figures do not depend on
     the directory listing)."""
-    runs = [run_progress(p, read_trace(p)) for p in trace_paths(sweep_dir, run_ids)]
+    return sort_progress([run_progress(p, read_trace(p)) for p in trace_paths(sweep_dir, run_ids)])
+
+
+def sort_progress(runs: Sequence[RunProgress]) -> tuple[RunProgress, ...]:
+    """*runs* ordered as :func:`load_progress` orders them."""
     return tuple(
         sorted(
             runs,
