@@ -13,12 +13,19 @@ provenance, so ``latsim rollout`` can tell which scenarios it was fitted for.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from latsim.data import DatasetCheck, DemoProcessing, check_dataset, process_dataset
+from latsim.data import (
+    DatasetCheck,
+    DemoProcessing,
+    ProcessedDemos,
+    check_dataset,
+    process_dataset,
+)
 from latsim.errors import ConfigError, DataError
 from latsim.policy import KNNPolicy
 from latsim.provenance import KEY_LENGTH, code_version
@@ -91,6 +98,7 @@ def fit_knn_policy(
     processing: DemoProcessing | None = None,
     overwrite: bool = False,
     allow_mismatch: bool = False,
+    processed: Mapping[str, ProcessedDemos] | None = None,
 ) -> FitSummary:
     """Process every complete episode of *demos_dir*, fit a :class:`KNNPolicy`, save it.
 
@@ -99,6 +107,8 @@ def fit_knn_policy(
 
     :param allow_mismatch: fit even if the episodes do not match the dataset's provenance;
         the problems are returned as warnings and recorded in the policy's metadata.
+    :param processed: episodes already processed with *processing*, by directory name
+        (:func:`latsim.data.process_dataset`); the others are read and processed.
     :raises DataError: the dataset is missing, empty or malformed (the message names the
         file), or its episodes do not match its provenance and not *allow_mismatch* (the
         message names the dataset, the keys or counts, and ``--allow-mismatch``).
@@ -114,7 +124,7 @@ def fit_knn_policy(
     if check.problems:
         warnings.insert(0, f"{mismatch_message(demos_dir, check)}; fitting anyway")
     info = check.info
-    demos = process_dataset(demos_dir, config, episodes=check.episode_paths)
+    demos = process_dataset(demos_dir, config, episodes=check.episode_paths, processed=processed)
     extra = info.extra
     metadata = {
         "dataset": info.name,

@@ -251,16 +251,30 @@ def process_dataset(
     config: DemoProcessing = DemoProcessing(),
     *,
     episodes: Sequence[Path] | None = None,
+    processed: Mapping[str, ProcessedDemos] | None = None,
 ) -> ProcessedDemos:
     """Process every complete episode of a dataset, in name order.
 
     :param episodes: process these episode directories instead (in the order given), e.g.
         the ones :func:`latsim.data.integrity.check_dataset` checked.
+    :param processed: episodes already processed with *config* (by directory name, e.g. by
+        the process that recorded them, from the episode it wrote): used as they are
+        instead of reading the episode; the others are read and processed.
     :raises DataError: the dataset holds no (successful, if asked) episode, or one is
         malformed (the message names its file).
     """
     parts: list[ProcessedDemos] = []
+    done = processed if processed is not None else {}
     for path in list_episodes(dataset_dir) if episodes is None else episodes:
+        part = done.get(path.name)
+        if part is not None:
+            if part.episode_names != (path.name,):
+                raise DataError(
+                    f"{path}: the processed rows given for it are of episode(s) "
+                    f"{list(part.episode_names)}"
+                )
+            parts.append(part)
+            continue
         episode = read_episode(path)
         if config.successful_only and episode.success is False:
             continue

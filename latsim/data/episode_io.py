@@ -81,11 +81,15 @@ def write_episode(
     name: str | None = None,
     *,
     durable: bool = True,
+    refresh_summary: bool = True,
 ) -> Path:
     """Write *episode* into the dataset atomically and return its directory.
 
     :param name: directory name; ``None`` picks the next free ``episode_NNNNNN``.
     :param durable: fsync files and directories (survives power loss, costs a little time).
+    :param refresh_summary: refresh ``dataset.json``'s counts
+        (:func:`~latsim.data.dataset.refresh_dataset_summary`, which reads every episode's
+        ``episode.json``); a writer of many episodes may do it once, after the last.
     :raises DataError: the dataset is missing, the episode's streams differ from the
         dataset's, or an episode called *name* exists.
     """
@@ -103,7 +107,8 @@ def write_episode(
         final = _commit(tmp, episodes, name)
     if durable:
         fsync_directory(episodes)
-    refresh_dataset_summary(dataset)
+    if refresh_summary:
+        refresh_dataset_summary(dataset)
     return final
 
 

@@ -49,7 +49,15 @@ from typing import Any
 import pandas as pd
 
 from latsim.atomic import write_bytes_atomic, write_json_atomic
-from latsim.data import create_dataset, list_episodes, refresh_dataset_summary, write_episode
+from latsim.data import (
+    Episode,
+    ProcessedDemos,
+    create_dataset,
+    list_episodes,
+    process_episode,
+    refresh_dataset_summary,
+    write_episode,
+)
 from latsim.errors import ConfigError, DataError, Interrupted
 from latsim.execution import STRATEGIES
 from latsim.fitting import fit_knn_policy
@@ -93,6 +101,11 @@ Notify = Callable[[str], None]
 """Called with each message of a sweep (duplicate grid entries, stale or invalid runs)."""
 
 MAX_PROBLEM_LINES = 10
+"""Invalid runs named one per line; beyond that, one line says how many more."""
+
+PROCESSED_KEY = "_processed_demo"
+"""Key of a demo's training rows in the row :func:`execute_run` returns (taken out before
+the row is kept): the fit uses them instead of reading and processing the episode again."""
 """Invalid runs named one per line; beyond that, one line says how many more."""
 
 
@@ -177,10 +190,12 @@ def _simulate(
     policy_digest: str | None,
     demos_dir: str | None,
     trace_path: Path,
-) -> dict[str, Any]:
+) -> tuple[dict[str, Any], ProcessedDemos | None]:
     """Simulate *spec*, write its trace to *trace_path*, return its metrics row (computed
-    from the trace as written) with the run's provenance."""
+    from the trace as written) with the run's provenance, and for a demo whose episode it
+    wrote the episode's training rows (:func:`_process_demo`)."""
     provenance = run_provenance(scenario, spec, policy_digest)
+    processed: ProcessedDemos | None = None
     if spec.kind == "demo":
         if spec.demo_index is None:
             raise ConfigError(f"demo run {spec.run_id} needs its index")
@@ -190,7 +205,10 @@ def _simulate(
         result = demo.run
         name = demo_name(spec.demo_index)
         if not (Path(demos_dir) / "episodes" / name).exists():
-            write_episode(demos_dir, demo.episode, name)
+            # as durable as the traces (no fsync); the dataset summary is refreshed once,
+            # after the demos
+            write_episode(demos_dir, demo.episode, name, durable=False, refresh_summary=False)
+            processed = _process_demo(scenario, demo.episode, name)
     else:
         if policy is None:
             raise ConfigError("a rollout needs the fitted policy")
@@ -198,11 +216,20 @@ def _simulate(
         result = run_rollout(scenario, spec.strategy, spec.seed, policy, latency_ms=spec.latency_ms)
     write_trace(trace_path, result.table, {**result.metadata, "run_id": spec.run_id, **provenance})
     row = metrics_row(metrics_from_trace(read_trace(trace_path)))
-    for name in NUMBER_COLUMNS:
-        row[name] = float(row[name])
+    for column in NUMBER_COLUMNS:
+        row[column] = float(row[column])
     row["run_id"] = spec.run_id
     row.update(provenance)
-    return row
+    return row, processed
+
+
+def _process_demo(scenario: Scenario, episode: Episode, name: str) -> ProcessedDemos | None:
+    """The training rows of a demo episode this worker has just written, for the fit
+    (None where the fit skips the episode: a failed one when only successful ones count)."""
+    config = scenario.policy.demo_processing()
+    if config.successful_only and episode.success is False:
+        return None
+    return process_episode(episode, config, name)
 
 
 def error_row(
@@ -259,15 +286,19 @@ def execute_run(spec: RunSpec, inputs: RunInputs) -> dict[str, Any]:
     scenario, policy = _worker_state(inputs)
     runs = Path(inputs.runs_dir)
     trace_path = runs / f"{spec.run_id}.parquet"
-    row = _guarded(
-        spec,
-        scenario,
-        inputs.policy_sha256,
-        lambda: _simulate(
+    processed: list[ProcessedDemos | None] = [None]
+
+    def run() -> dict[str, Any]:
+        row, processed[0] = _simulate(
             spec, scenario, policy, inputs.policy_sha256, inputs.demos_dir, trace_path
-        ),
-    )
+        )
+        return row
+
+    row = _guarded(spec, scenario, inputs.policy_sha256, run)
     _record(runs, row)
+    if processed[0] is not None:
+        # handed to the fit with the row, never written (the episode on disk is the record)
+        return {**row, PROCESSED_KEY: processed[0]}
     return row
 
 
@@ -311,7 +342,7 @@ def execute_remote(
     def run() -> dict[str, Any]:
         policy = remote_policy(files)
         trace_path = Path(tmp) / f"{spec.run_id}.parquet"
-        return _simulate(spec, scenario, policy, files.sha256, None, trace_path)
+        return _simulate(spec, scenario, policy, files.sha256, None, trace_path)[0]
 
     with tempfile.TemporaryDirectory(prefix="latsim-run-") as tmp:
         row = _guarded(spec, scenario, files.sha256, run)
@@ -321,6 +352,14 @@ def execute_remote(
 
 
 # -- the sweep -----------------------------------------------------------------------------
+
+
+def _prime_workers(inputs: RunInputs, dispatch: Dispatch) -> None:
+    """Load the phase's scenario and policy here, before the pool forks, so that every
+    worker starts with them (:func:`_worker_state` finds them loaded); the Dask workers
+    load their own."""
+    if dispatch.scheduler is None or inputs.policy_dir is None:
+        _worker_state(inputs)
 
 
 def _stderr(message: str) -> None:
@@ -446,9 +485,11 @@ def _execute_all(
     done_before: int,
     total: int,
     rows: list[dict[str, Any]],
+    processed: dict[str, ProcessedDemos] | None = None,
 ) -> list[dict[str, Any]]:
     """Run every spec not yet done; append each finished row to *rows* as it comes (so a
-    caller interrupted mid-way still holds every finished row) and return *rows*."""
+    caller interrupted mid-way still holds every finished row) and return *rows*. The
+    training rows of the demo episodes written go into *processed* (by episode name)."""
     count = done_before
     done, todo = _partition(specs, paths, keys, notify)
     for spec, row in done.items():
@@ -463,6 +504,9 @@ def _execute_all(
         else _run_locally(todo, inputs, dispatch.jobs, notify)
     )
     for spec, row in results:
+        part = row.pop(PROCESSED_KEY, None)
+        if part is not None and processed is not None and spec.demo_index is not None:
+            processed[demo_name(spec.demo_index)] = part
         rows.append(row)
         count += 1
         if ERROR_KEY in row:
@@ -487,8 +531,17 @@ def _check_keys(rows: list[dict[str, Any]], keys: Mapping[RunSpec, str], paths: 
             )
 
 
-def _fitted_policy(scenario: Scenario, paths: SweepPaths, notify: Notify) -> str:
-    """Fit the policy unless a readable one is cached; return its content hash."""
+def _fitted_policy(
+    scenario: Scenario,
+    paths: SweepPaths,
+    notify: Notify,
+    processed: Mapping[str, ProcessedDemos] | None = None,
+) -> str:
+    """Fit the policy unless a readable one is cached; return its content hash.
+
+    :param processed: training rows of episodes already processed (by episode name, from
+        the workers that recorded them); the other episodes are read and processed here.
+    """
     refit = False
     if paths.policy.exists():
         try:
@@ -503,6 +556,7 @@ def _fitted_policy(scenario: Scenario, paths: SweepPaths, notify: Notify) -> str
             k=scenario.policy.k,
             processing=scenario.policy.demo_processing(),
             overwrite=refit,
+            processed=processed,
         )
     return policy_sha256(paths.policy)
 
@@ -613,7 +667,11 @@ def run_sweep(
     compile_hog_kernels()
     try:
         demo_keys = {spec: run_provenance(scenario, spec, None)[RUN_KEY] for spec in demos}
-        _execute_all(demos, inputs, paths, demo_keys, say, dispatch, progress, 0, total, rows)
+        processed: dict[str, ProcessedDemos] = {}
+        _prime_workers(inputs, dispatch)
+        _execute_all(
+            demos, inputs, paths, demo_keys, say, dispatch, progress, 0, total, rows, processed
+        )
         _check_keys(rows, demo_keys, paths)
         if len(list_episodes(paths.demos)) != len(demos):
             raise DataError(
@@ -621,8 +679,10 @@ def run_sweep(
                 f"{len(list_episodes(paths.demos))}; delete the cache directory to re-record"
             )
         refresh_dataset_summary(paths.demos)
-        policy_digest = _fitted_policy(scenario, paths, say)
+        policy_digest = _fitted_policy(scenario, paths, say, processed)
+        del processed
         inputs = replace(inputs, policy_dir=str(paths.policy), policy_sha256=policy_digest)
+        _prime_workers(inputs, dispatch)
         rollout_keys = {
             spec: run_provenance(scenario, spec, policy_digest)[RUN_KEY] for spec in rollouts
         }
