@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import latsim.data.demos as demos_module
 from latsim.data import (
     POSE7_COLUMNS,
     WRENCH_COLUMNS,
@@ -138,3 +139,26 @@ def test_missing_stream_is_reported() -> None:
     no_wrench = Episode(vectors={"pose": episode.vectors["pose"]}, frames=episode.frames)
     with pytest.raises(DataError, match="'wrench'"):
         process_episode(no_wrench)
+
+
+def test_process_dataset_takes_episodes_processed_already(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    create_dataset(tmp_path, "demos")
+    for offset in (0.0, 5.0):
+        write_episode(tmp_path, make_episode(offset), durable=False)
+    from_disk = process_dataset(tmp_path)
+    given = {"episode_000001": process_episode(make_episode(5.0), name="episode_000001")}
+    read: list[str] = []
+    real = demos_module.read_episode
+    monkeypatch.setattr(
+        demos_module, "read_episode", lambda path: read.append(Path(path).name) or real(path)
+    )
+    demos = process_dataset(tmp_path, processed=given)
+    assert read == ["episode_000000"]
+    assert demos.episode_names == from_disk.episode_names
+    assert demos.observations.tobytes() == from_disk.observations.tobytes()
+    assert demos.actions.tobytes() == from_disk.actions.tobytes()
+    wrong = {"episode_000001": process_episode(make_episode(5.0), name="other")}
+    with pytest.raises(DataError, match=r"episode_000001.*other"):
+        process_dataset(tmp_path, processed=wrong)

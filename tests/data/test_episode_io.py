@@ -25,6 +25,7 @@ from latsim.data import (
     process_dataset,
     read_dataset_info,
     read_episode,
+    refresh_dataset_summary,
     write_episode,
 )
 from latsim.errors import DataError, TimeWentBackwards
@@ -317,3 +318,11 @@ def test_missing_or_damaged_pixel_file_names_it(dataset: Path) -> None:
     (path / "frames.npy").unlink()
     with pytest.raises(DataError, match=r"frames\.npy: missing"):
         read_episode(path)
+
+
+def test_a_writer_of_many_episodes_may_refresh_the_summary_once(dataset: Path) -> None:
+    write_episode(dataset, make_episode(1), durable=False, refresh_summary=False)
+    write_episode(dataset, make_episode(2), durable=False, refresh_summary=False)
+    assert read_dataset_info(dataset).episode_count == 0  # not yet refreshed
+    assert len(list_episodes(dataset)) == 2  # the listing is the truth
+    assert refresh_dataset_summary(dataset).episode_count == 2
