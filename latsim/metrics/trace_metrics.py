@@ -132,7 +132,8 @@ def stream_mask(trace: Trace, stream: str) -> npt.NDArray[np.bool_]:
     table = trace.table
     if "stream" not in table.columns:
         return np.zeros(len(table), dtype=np.bool_)
-    return np.asarray((table["stream"] == stream).to_numpy(dtype=np.bool_, na_value=False))
+    names = table["stream"].to_numpy(dtype=object, na_value=None)
+    return np.asarray(names == stream, dtype=np.bool_)
 
 
 def stream_arrays(
@@ -356,6 +357,36 @@ def contact_samples(
     return None
 
 
+def _force_interval(signals: RunSignals) -> tuple[float, float]:
+    """The task interval within the F/T samples' span: the F/T stream ends at its last
+    60 Hz sample, up to one period before ``end_s``."""
+    ft_t = signals.wrench_t
+    return max(signals.onset_s, float(ft_t[0])), min(signals.stop_s, float(ft_t[-1]))
+
+
+def _contact_force(
+    signals: RunSignals, magnitude: FloatArray, threshold_n: float, rule: ContactRule
+) -> float:
+    in_contact = contact_samples(signals, rule, threshold_n=threshold_n)
+    f_start, f_stop = _force_interval(signals)
+    return contact_force_rms(
+        signals.wrench_t, magnitude, f_start, f_stop, threshold_n=threshold_n, in_contact=in_contact
+    )
+
+
+def contact_force_metric(
+    signals: RunSignals,
+    *,
+    contact_threshold_n: float = CONTACT_FORCE_N,
+    contact_rule: ContactRule = "auto",
+) -> float:
+    """The contact-force metric alone, as :func:`metrics_from_signals` computes it (for
+    the variants that differ from another only in the contact rule)."""
+    return _contact_force(
+        signals, force_magnitude(signals.forces), contact_threshold_n, contact_rule
+    )
+
+
 def metrics_from_signals(
     signals: RunSignals,
     *,
@@ -369,9 +400,7 @@ def metrics_from_signals(
     onset, stop = signals.onset_s, signals.stop_s
     fb_t, tcp, ft_t = signals.feedback_t, signals.tcp, signals.wrench_t
     magnitude = force_magnitude(signals.forces)
-    in_contact = contact_samples(signals, contact_rule, threshold_n=contact_threshold_n)
-    # the F/T stream ends at its last 60 Hz sample, up to one period before `end_s`
-    f_start, f_stop = max(onset, float(ft_t[0])), min(stop, float(ft_t[-1]))
+    f_start, f_stop = _force_interval(signals)
     return RunMetrics(
         kind=signals.kind,
         strategy=signals.strategy,
@@ -380,9 +409,7 @@ def metrics_from_signals(
         success=signals.success,
         task_duration_s=task_duration(onset, stop),
         idle_ratio=idle_ratio(fb_t, tcp, onset, stop, speed_threshold_m_per_s=idle_speed_m_per_s),
-        contact_force_rms_n=contact_force_rms(
-            ft_t, magnitude, f_start, f_stop, threshold_n=contact_threshold_n, in_contact=in_contact
-        ),
+        contact_force_rms_n=_contact_force(signals, magnitude, contact_threshold_n, contact_rule),
         peak_force_n=peak_force(ft_t, magnitude, f_start, f_stop),
         force_smoothness_n_per_s=force_smoothness(ft_t, magnitude, f_start, f_stop),
         motion_smoothness_m_per_s3=motion_smoothness(

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Final
 
@@ -37,7 +37,12 @@ from latsim.metrics.bandwidth import (
 )
 from latsim.metrics.choices import GRID_PERIOD_S, SignalChoice, choice_metrics
 from latsim.metrics.signals import JERK_POLYORDER, JERK_WINDOW
-from latsim.metrics.trace_metrics import ContactRule, RunMetrics, run_signals
+from latsim.metrics.trace_metrics import (
+    ContactRule,
+    RunMetrics,
+    contact_force_metric,
+    run_signals,
+)
 from latsim.report.labels import METRICS, MetricSpec, latency_label, strategy_name
 from latsim.report.paper_table import published
 from latsim.report.sweep_data import trace_paths
@@ -166,7 +171,12 @@ def trace_choices(path: Path, trace: Trace) -> TraceChoices | None:
             computed[variant] = None
             continue
         try:
-            computed[variant] = choice_metrics(signals, choice, contact_rule=rule)
+            base = computed.get(choice) if variant in _RULE_VARIANTS else None
+            if base is not None:  # only the contact force depends on the rule
+                force = contact_force_metric(signals, contact_rule=rule)
+                computed[variant] = replace(base, contact_force_rms_n=force)
+            else:
+                computed[variant] = choice_metrics(signals, choice, contact_rule=rule)
         except DataError as exc:
             raise DataError(f"{path}: metric variant {variant!r}: {exc}") from exc
     return TraceChoices(path.name, group, computed)
