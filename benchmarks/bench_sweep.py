@@ -3,8 +3,10 @@
 Runs ``latsim sweep scenarios/paper.toml`` (as :func:`latsim.sweep.runner.run_sweep` with
 the CLI's defaults, then :func:`latsim.report.build_report`) into a fresh directory and
 times each phase: recording the demonstrations, fitting the policy, the rollouts and the
-report. Compiled kernels are warm (a short run before the timed sweep fills numba's
-on-disk cache, as any earlier sweep or test run would have).
+report (in the sweep's process, as ``latsim sweep`` builds it, and once more as ``latsim
+report DIR`` in a process of its own, start-up included). Compiled kernels are warm (a
+short run before the timed sweep fills numba's on-disk cache, as any earlier sweep or test
+run would have).
 
 ``--baseline REV`` measures the base revision *REV* too, back to back in the same run
 (exported into a temporary directory, every sweep a child process importing latsim from one
@@ -21,6 +23,7 @@ import argparse
 import hashlib
 import importlib
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -44,6 +47,8 @@ from _baseline import (
 SCRIPT = Path(__file__).resolve()
 SCENARIO = "scenarios/paper.toml"
 PHASES = ("start-up (imports)", "demos", "fit", "rollouts", "report")
+STANDALONE = "report, own process"
+"""``latsim report DIR`` on the finished sweep in a process of its own (start-up included)."""
 
 
 def child_warm(args: argparse.Namespace) -> dict[str, Any]:
@@ -122,8 +127,23 @@ def child_sweep(args: argparse.Namespace) -> dict[str, Any]:
         t1 = time.perf_counter()
         build_report(out)
         spent["report"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "latsim.cli", "report", str(out)],
+            check=True,
+            stdout=subprocess.DEVNULL,
+        )
+        spent[STANDALONE] = time.perf_counter() - t2
         summary = hashlib.sha256((out / "summary.csv").read_bytes()).hexdigest()
-    return {"phases": spent, "sweep_s": sweep_s, "summary_sha256": summary}
+        # the fitted k-NN's arrays (its policy.json records paths and code versions)
+        arrays = sorted(out.glob("cache/*/policy-*/arrays.npz"))
+        policy = hashlib.sha256(b"".join(a.read_bytes() for a in arrays)).hexdigest()
+    return {
+        "phases": spent,
+        "sweep_s": sweep_s,
+        "summary_sha256": summary,
+        "policy_arrays_sha256": policy,
+    }
 
 
 def child_main(argv: list[str]) -> None:
@@ -177,6 +197,11 @@ def main() -> None:
         write_section("sweep", "\n".join(lines))
 
 
+def _committed_summary() -> str:
+    path = Path(__file__).resolve().parents[1] / "reports" / "paper" / "summary.csv"
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "none"
+
+
 def report(
     args: argparse.Namespace,
     sources: list[Source],
@@ -210,6 +235,8 @@ def report(
         lines.append(f"| {phase} | " + " | ".join(cells) + " |")
     sweep = [f"**{best[s.label]['sweep_s']:.1f}**" for s in sources]
     lines.append("| **sweep (start-up to summary.csv)** | " + " | ".join(sweep) + " |")
+    alone = [f"{best[s.label]['phases'].get(STANDALONE, 0.0):.1f}" for s in sources]
+    lines.append(f"| {STANDALONE} (`latsim report DIR`) | " + " | ".join(alone) + " |")
     lines += [
         "",
         "The warm-up run before (compiles or loads the kernels, tiny demo set and rollout): "
@@ -230,9 +257,18 @@ def report(
     if len(sources) > 1:
         digests = {best[s.label]["summary_sha256"] for s in sources}
         same = "identical" if len(digests) == 1 else "DIFFERENT"
-        lines.append(f"summary.csv of the two sweeps: {same}.")
-    lines += ["", "Target (issue 14): the sweep in under 40 s on 2 cores, the report well "
-              "under 10 s."]
+        arrays = {best[s.label].get("policy_arrays_sha256") for s in sources}
+        fitted = "identical" if len(arrays) == 1 else "DIFFERENT"
+        lines.append(f"summary.csv of the two sweeps: {same}; the policy's arrays: {fitted}.")
+    lines.append(
+        "summary.csv SHA-256 "
+        + ", ".join(f"{best[s.label]['summary_sha256'][:16]} ({s.label})" for s in sources)
+        + f"; the committed reports/paper/summary.csv: {_committed_summary()[:16]}."
+    )
+    lines += [
+        "",
+        "Target (issue 14): the sweep in under 40 s on 2 cores, the report well under 10 s.",
+    ]
     return lines
 
 
