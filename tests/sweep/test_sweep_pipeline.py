@@ -11,11 +11,14 @@ import pytest
 from sweep_fixtures import Finished, Replay
 
 import latsim.data.demos as demos_module
+import latsim.sweep.runner as runner
 from latsim.data import read_dataset_info
 from latsim.fitting import fit_knn_policy
 from latsim.policy import ARRAYS_FILE
 from latsim.sim.scenario import load
 from latsim.sweep import SweepPaths, run_sweep
+from latsim.sweep.pool import InterruptiblePool
+from latsim.sweep.results import policy_sha256
 
 
 def _count_reads(monkeypatch: pytest.MonkeyPatch) -> list[str]:
@@ -80,3 +83,29 @@ def test_a_resumed_sweep_fits_on_the_episodes_recorded_before(
     assert (paths.policy / ARRAYS_FILE).read_bytes() == (
         SweepPaths.of(finished.root, scenario).policy / ARRAYS_FILE
     ).read_bytes()
+
+
+def _started_with(key: tuple[object, ...]) -> bool:
+    """In a pool worker: were the scenario and policy loaded before it forked?"""
+    return bool(runner._WORKER.get("key") == key)
+
+
+def test_workers_start_with_the_scenario_and_policy_loaded(
+    finished: Finished, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(runner, "_WORKER", {})
+    scenario = load(finished.scenario)
+    paths = SweepPaths.of(finished.root, scenario)
+    inputs = runner.RunInputs(
+        str(finished.scenario.resolve()),
+        scenario.digest(),
+        str(paths.runs),
+        str(paths.demos),
+        str(paths.policy),
+        policy_sha256(paths.policy),
+    )
+    runner._prime_workers(inputs, runner.Dispatch(2))
+    key = (inputs.scenario_path, inputs.scenario_sha256, inputs.policy_dir, inputs.policy_sha256)
+    with InterruptiblePool(2) as pool:
+        started = [ok for _, ok in pool.imap_unordered(_started_with, [(key,), (key,)])]
+    assert started == [True, True]
