@@ -106,7 +106,6 @@ MAX_PROBLEM_LINES = 10
 PROCESSED_KEY = "_processed_demo"
 """Key of a demo's training rows in the row :func:`execute_run` returns (taken out before
 the row is kept): the fit uses them instead of reading and processing the episode again."""
-"""Invalid runs named one per line; beyond that, one line says how many more."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -225,11 +224,16 @@ def _simulate(
 
 def _process_demo(scenario: Scenario, episode: Episode, name: str) -> ProcessedDemos | None:
     """The training rows of a demo episode this worker has just written, for the fit
-    (None where the fit skips the episode: a failed one when only successful ones count)."""
+    (None where the fit skips the episode: a failed one when only successful ones count;
+    and where processing fails: the demo run itself succeeded, so the fit processes the
+    episode again from disk and stops there with the error, as it did before)."""
     config = scenario.policy.demo_processing()
     if config.successful_only and episode.success is False:
         return None
-    return process_episode(episode, config, name)
+    try:
+        return process_episode(episode, config, name)
+    except Exception:
+        return None
 
 
 def error_row(

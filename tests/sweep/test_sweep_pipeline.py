@@ -13,6 +13,7 @@ from sweep_fixtures import Finished, Replay
 import latsim.data.demos as demos_module
 import latsim.sweep.runner as runner
 from latsim.data import read_dataset_info
+from latsim.errors import DataError
 from latsim.fitting import fit_knn_policy
 from latsim.policy import ARRAYS_FILE
 from latsim.sim.scenario import load
@@ -109,3 +110,17 @@ def test_workers_start_with_the_scenario_and_policy_loaded(
     with InterruptiblePool(2) as pool:
         started = [ok for _, ok in pool.imap_unordered(_started_with, [(key,), (key,)])]
     assert started == [True, True]
+
+
+def test_a_demo_the_worker_cannot_process_is_processed_by_the_fit(
+    finished: Finished, replay: Replay, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def failing(*args: object, **kwargs: object) -> object:
+        raise DataError("cannot process")
+
+    monkeypatch.setattr(runner, "process_episode", failing)
+    reads = _count_reads(monkeypatch)
+    summary = run_sweep(finished.scenario, tmp_path / "sweep", jobs=1, notify=lambda m: None)
+    demo = summary[summary["kind"] == "demo"].iloc[0]
+    assert demo["reason"] != "error"
+    assert reads == ["demo_000000"]
