@@ -27,6 +27,7 @@ of the ``wrench`` samples (the 60 Hz stream may end up to one period before ``en
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any, Final, Literal
 
@@ -125,20 +126,57 @@ def _require(metadata: dict[str, Any], key: str) -> Any:
     return metadata[key]
 
 
-def _columns(trace: Trace, stream: str, names: tuple[str, ...]) -> tuple[FloatArray, FloatArray]:
-    if "stream" not in trace.table.columns or not (trace.table["stream"] == stream).any():
+def stream_mask(trace: Trace, stream: str) -> npt.NDArray[np.bool_]:
+    """Which rows of the union table belong to *stream* (all False without a stream
+    column)."""
+    table = trace.table
+    if "stream" not in table.columns:
+        return np.zeros(len(table), dtype=np.bool_)
+    names = table["stream"].to_numpy(dtype=object, na_value=None)
+    return np.asarray(names == stream, dtype=np.bool_)
+
+
+def stream_arrays(
+    trace: Trace, mask: npt.NDArray[np.bool_], names: Sequence[str]
+) -> tuple[dict[str, FloatArray], list[str]]:
+    """Columns *names* of the rows in *mask* as float64 arrays, and the names the stream
+    lacks: those not in the table or empty (all NaN) on every row of the stream, as
+    :meth:`Trace.stream` drops them. Reads only the columns asked for (the trace's
+    ``stream()`` copies every column)."""
+    table = trace.table
+    arrays: dict[str, FloatArray] = {}
+    missing: list[str] = []
+    for name in names:
+        if name not in table.columns:
+            missing.append(name)
+            continue
+        column = table[name].to_numpy(dtype=np.float64, na_value=np.nan)[mask]
+        if column.size == 0 or bool(np.isnan(column).all()):
+            missing.append(name)
+            continue
+        arrays[name] = column
+    return arrays, missing
+
+
+def _columns(
+    trace: Trace, stream: str, names: tuple[str, ...]
+) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
+    mask = stream_mask(trace, stream)
+    if not mask.any():
         raise DataError(f"trace: expected a {stream!r} stream, found none")
-    frame = trace.stream(stream)
-    missing = [n for n in ("t", *names) if n not in frame.columns]
+    arrays, missing = stream_arrays(trace, mask, ("t", *names))
     if missing:
-        raise DataError(
-            f"trace stream {stream!r}: missing columns {missing} (have {list(frame.columns)})"
-        )
-    if len(frame) < 2:
-        raise DataError(f"trace stream {stream!r}: expected at least 2 rows, got {len(frame)}")
-    times = frame["t"].to_numpy(dtype=np.float64)
-    values = frame[list(names)].to_numpy(dtype=np.float64)
-    return times, values
+        present = [
+            c
+            for c in trace.table.columns
+            if c != "stream" and not trace.table.loc[mask, c].isna().all()
+        ]
+        raise DataError(f"trace stream {stream!r}: missing columns {missing} (have {present})")
+    rows = int(mask.sum())
+    if rows < 2:
+        raise DataError(f"trace stream {stream!r}: expected at least 2 rows, got {rows}")
+    values = np.column_stack([arrays[n] for n in names])
+    return arrays["t"], values, mask
 
 
 def _optional_time(metadata: dict[str, Any], key: str) -> float | None:
@@ -231,8 +269,8 @@ def run_signals(trace: Trace, *, payload_mass_kg: float | None = None) -> RunSig
     if mass is None:
         mass = _optional_time(metadata, "payload_mass_kg")
 
-    fb_t, tcp = _columns(trace, "feedback", ("x", "y", "z"))
-    ft_t, forces = _columns(trace, "wrench", ("fx", "fy", "fz"))
+    fb_t, tcp, feedback = _columns(trace, "feedback", ("x", "y", "z"))
+    ft_t, forces, _ = _columns(trace, "wrench", ("fx", "fy", "fz"))
     onset = _optional_time(metadata, "onset_s")
     if onset is None:
         onset = motion_onset(fb_t, tcp)
@@ -245,7 +283,7 @@ def run_signals(trace: Trace, *, payload_mass_kg: float | None = None) -> RunSig
         stop = completion
     else:
         stop = end
-    in_contact, peak_contact = _true_contact(trace, onset, stop)
+    in_contact, peak_contact = _true_contact(trace, feedback, onset, stop)
     return RunSignals(
         kind=kind,
         strategy=strategy,
@@ -319,6 +357,36 @@ def contact_samples(
     return None
 
 
+def _force_interval(signals: RunSignals) -> tuple[float, float]:
+    """The task interval within the F/T samples' span: the F/T stream ends at its last
+    60 Hz sample, up to one period before ``end_s``."""
+    ft_t = signals.wrench_t
+    return max(signals.onset_s, float(ft_t[0])), min(signals.stop_s, float(ft_t[-1]))
+
+
+def _contact_force(
+    signals: RunSignals, magnitude: FloatArray, threshold_n: float, rule: ContactRule
+) -> float:
+    in_contact = contact_samples(signals, rule, threshold_n=threshold_n)
+    f_start, f_stop = _force_interval(signals)
+    return contact_force_rms(
+        signals.wrench_t, magnitude, f_start, f_stop, threshold_n=threshold_n, in_contact=in_contact
+    )
+
+
+def contact_force_metric(
+    signals: RunSignals,
+    *,
+    contact_threshold_n: float = CONTACT_FORCE_N,
+    contact_rule: ContactRule = "auto",
+) -> float:
+    """The contact-force metric alone, as :func:`metrics_from_signals` computes it (for
+    the variants that differ from another only in the contact rule)."""
+    return _contact_force(
+        signals, force_magnitude(signals.forces), contact_threshold_n, contact_rule
+    )
+
+
 def metrics_from_signals(
     signals: RunSignals,
     *,
@@ -332,9 +400,7 @@ def metrics_from_signals(
     onset, stop = signals.onset_s, signals.stop_s
     fb_t, tcp, ft_t = signals.feedback_t, signals.tcp, signals.wrench_t
     magnitude = force_magnitude(signals.forces)
-    in_contact = contact_samples(signals, contact_rule, threshold_n=contact_threshold_n)
-    # the F/T stream ends at its last 60 Hz sample, up to one period before `end_s`
-    f_start, f_stop = max(onset, float(ft_t[0])), min(stop, float(ft_t[-1]))
+    f_start, f_stop = _force_interval(signals)
     return RunMetrics(
         kind=signals.kind,
         strategy=signals.strategy,
@@ -343,9 +409,7 @@ def metrics_from_signals(
         success=signals.success,
         task_duration_s=task_duration(onset, stop),
         idle_ratio=idle_ratio(fb_t, tcp, onset, stop, speed_threshold_m_per_s=idle_speed_m_per_s),
-        contact_force_rms_n=contact_force_rms(
-            ft_t, magnitude, f_start, f_stop, threshold_n=contact_threshold_n, in_contact=in_contact
-        ),
+        contact_force_rms_n=_contact_force(signals, magnitude, contact_threshold_n, contact_rule),
         peak_force_n=peak_force(ft_t, magnitude, f_start, f_stop),
         force_smoothness_n_per_s=force_smoothness(ft_t, magnitude, f_start, f_stop),
         motion_smoothness_m_per_s3=motion_smoothness(
@@ -393,21 +457,21 @@ _CONTACT_COLUMNS: Final[tuple[str, ...]] = (
 
 
 def _true_contact(
-    trace: Trace, start: float, stop: float
+    trace: Trace, feedback: npt.NDArray[np.bool_], start: float, stop: float
 ) -> tuple[npt.NDArray[np.bool_] | None, float]:
-    """From the ``feedback`` stream's true contact columns (the contact model's, which the
-    real cell cannot measure): per feedback row, whether the stud was in contact
-    (``normal_force > 0``), and the peak ``|contact force|`` over the feedback rows in
-    ``[start, stop]``. ``(None, nan)`` for a trace without the columns."""
-    frame = trace.stream("feedback")
-    if any(c not in frame.columns for c in _CONTACT_COLUMNS):
+    """From the ``feedback`` stream's (rows *feedback*) true contact columns (the contact
+    model's, which the real cell cannot measure): per feedback row, whether the stud was in
+    contact (``normal_force > 0``), and the peak ``|contact force|`` over the feedback rows
+    in ``[start, stop]``. ``(None, nan)`` for a trace without the columns."""
+    arrays, missing = stream_arrays(trace, feedback, ("t", *_CONTACT_COLUMNS))
+    if missing:
         return None, math.nan
-    fb_t = frame["t"].to_numpy(dtype=np.float64)
-    in_contact = np.asarray(frame["normal_force"].to_numpy(dtype=np.float64) > 0.0)
+    fb_t = arrays["t"]
+    in_contact = np.asarray(arrays["normal_force"] > 0.0)
     inside = (fb_t >= start) & (fb_t <= stop)
     if not inside.any():
         return in_contact, math.nan
-    force = frame.loc[inside, ["contact_fx", "contact_fy", "contact_fz"]].to_numpy(dtype=np.float64)
+    force = np.column_stack([arrays[c][inside] for c in ("contact_fx", "contact_fy", "contact_fz")])
     return in_contact, float(np.max(np.linalg.norm(force, axis=1)))
 
 
