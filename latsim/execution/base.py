@@ -23,13 +23,25 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
+import numpy as np
+
 from latsim.chunk import ActionChunk, FloatArray
 from latsim.errors import InvalidChunkError, TimeWentBackwards
 from latsim.execution.buffer import PointBuffer
 from latsim.execution.command import Command, CommandReason, Workspace, make_command
+from latsim.geometry.pose import project_pose9, project_pose9_floats
 
 TargetProjection = Callable[[FloatArray], FloatArray]
 """Maps an interpolated target back onto the valid pose set (e.g. Gram-Schmidt on 6D rotation)."""
+
+Target = FloatArray | list[float]
+"""A sampled target: an array, or the same numbers as a list of Python floats."""
+
+FLOAT_FORMS: dict[TargetProjection, Callable[[list[float]], list[float]]] = {
+    project_pose9: project_pose9_floats
+}
+"""Projections with a form on Python floats that returns the same numbers (bit for bit) and
+raises the same errors; the executors use it on their per-cycle path."""
 
 
 @runtime_checkable
@@ -110,6 +122,7 @@ class ExecutorBase(ABC):
     ) -> None:
         self._workspace = workspace
         self._project = project
+        self._project_floats = None if project is None else FLOAT_FORMS.get(project)
         self._last_now = -math.inf
         self._in_flight = False
         self._dim: int | None = None
@@ -181,10 +194,21 @@ class ExecutorBase(ABC):
         self._feedback(t_capture, pose, now)
 
     def command(self, now: float) -> Command:
-        self._advance(now, "command")
+        # the per-cycle path: time check inline, targets in Python floats (numpy's per-call
+        # overhead dominates on 9 numbers), one array at the end for the Command
+        if not now >= self._last_now:
+            self._advance(now, "command")
+        self._last_now = now
         target, reason, sampled_at = self._next(now)
         if target is None:
             return make_command(self._previous, True, reason, now)
+        if isinstance(target, list):
+            floats = self._project_floats
+            if floats is not None:
+                return self._finish(floats(target), reason, now, sampled_at)
+            if self._project is None:
+                return self._finish(target, reason, now, sampled_at)
+            target = np.array(target, dtype=np.float64)  # for a projection on arrays
         if self._project is not None:
             target = self._project(target)
         values = target.tolist()
@@ -195,6 +219,24 @@ class ExecutorBase(ABC):
         if clipped and workspace is not None:
             target = workspace.clip(target)
         # sampled targets are fresh arrays or read-only chunk rows: freezing needs no copy
+        target.setflags(write=False)
+        self._previous = target
+        return make_command(target, False, reason, now, sampled_at, clipped)
+
+    def _finish(
+        self, values: list[float], reason: CommandReason, now: float, sampled_at: float | None
+    ) -> Command:
+        """The command of a target given as Python floats (never changed here): the same
+        checks and clipping as the array path, the same bits."""
+        if not all(map(math.isfinite, values)):
+            return make_command(self._previous, True, CommandReason.NON_FINITE_TARGET, now)
+        clipped = False
+        workspace = self._workspace
+        if workspace is not None:
+            outside = workspace.clip_floats(values)
+            if outside is not None:
+                values, clipped = outside, True
+        target = np.array(values, dtype=np.float64)
         target.setflags(write=False)
         self._previous = target
         return make_command(target, False, reason, now, sampled_at, clipped)
@@ -210,9 +252,10 @@ class ExecutorBase(ABC):
         """Install a validated chunk that arrived at *now*."""
 
     @abstractmethod
-    def _next(self, now: float) -> tuple[FloatArray | None, CommandReason, float | None]:
+    def _next(self, now: float) -> tuple[Target | None, CommandReason, float | None]:
         """The new target for *now* with its reason and sample time, or ``(None, reason, None)``
-        to hold the previous one."""
+        to hold the previous one. The target is an array, or a list of Python floats (the
+        faster path), which :meth:`command` never changes (it may be a buffer's own row)."""
 
     def _feedback(self, t_capture: float, pose: FloatArray, now: float) -> None:
         """Use a pose measurement (only called when :attr:`wants_feedback`); default: none."""

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from typing import final
 
-from latsim.chunk import ActionChunk, FloatArray
+from latsim.chunk import ActionChunk
 from latsim.errors import ConfigError
-from latsim.execution.base import ExecutorBase, TargetProjection
+from latsim.execution.base import ExecutorBase, Target, TargetProjection
 from latsim.execution.buffer import TIME_TOLERANCE, PointBuffer, stamped
 from latsim.execution.command import CommandReason, Workspace
 from latsim.execution.registry import register_strategy
@@ -33,7 +33,7 @@ class _ArrivalStampedExecutor(ExecutorBase):
         self._buffer = PointBuffer(times, chunk.targets[:count], chunk.t_obs, chunk.anchor)
         self._end_issued = False
 
-    def _sample_now(self, now: float) -> tuple[FloatArray | None, CommandReason, float | None]:
+    def _sample_now(self, now: float) -> tuple[Target | None, CommandReason, float | None]:
         buffer = self._buffer
         if buffer is None:
             return None, CommandReason.NO_CHUNK, None
@@ -41,7 +41,7 @@ class _ArrivalStampedExecutor(ExecutorBase):
             if self._end_issued:
                 return None, CommandReason.BUFFER_END, None
             self._end_issued = True
-        target, _ = buffer.sample(now)
+        target, _ = buffer.sample_values(now)
         return target, CommandReason.NEW, now
 
 
@@ -87,7 +87,7 @@ class BlockingExecutor(_ArrivalStampedExecutor):
         self._stamp(chunk, now, count)
         self._next_request = now + count * chunk.dt
 
-    def _next(self, now: float) -> tuple[FloatArray | None, CommandReason, float | None]:
+    def _next(self, now: float) -> tuple[Target | None, CommandReason, float | None]:
         if self._in_flight:
             return None, CommandReason.INFERENCE_IN_FLIGHT, None
         return self._sample_now(now)

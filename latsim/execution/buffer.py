@@ -27,7 +27,17 @@ class PointBuffer:
     :param anchor_target: the anchor pose, shape ``(d,)``.
     """
 
-    __slots__ = ("_times", "anchor_target", "anchor_time", "targets")
+    __slots__ = (
+        "_deltas",
+        "_spans",
+        "_starts",
+        "_t0s",
+        "_times",
+        "anchor_target",
+        "anchor_time",
+        "rows",
+        "targets",
+    )
 
     def __init__(
         self,
@@ -40,6 +50,20 @@ class PointBuffer:
         self.targets = targets
         self.anchor_time = float(anchor_time)
         self.anchor_target = anchor_target
+        # Per-segment tables in Python floats, built once per chunk so that a sample (every
+        # command cycle) is a bisect and one multiply-add per coordinate. Segment i ends at
+        # point i and starts at point i - 1 (the anchor for i = 0). Each entry is the float
+        # the array arithmetic of :meth:`sample` produces, so both give the same bits.
+        rows: list[list[float]] = targets.tolist()
+        self.rows = rows
+        """The targets as lists of Python floats (read-only by convention: shared)."""
+        starts = [anchor_target.tolist(), *rows[:-1]]
+        self._starts = starts
+        previous = np.concatenate((anchor_target[None, :], targets[:-1]))
+        self._deltas: list[list[float]] = (targets - previous).tolist()
+        t0s = [self.anchor_time, *self._times[:-1]]
+        self._t0s = t0s
+        self._spans = [t1 - t0 for t0, t1 in zip(t0s, self._times, strict=True)]
 
     def __len__(self) -> int:
         return len(self._times)
@@ -80,6 +104,23 @@ class PointBuffer:
             return x0, right
         result: FloatArray = x0 + (x1 - x0) * w
         return result, right
+
+    def sample_values(self, t: float, lo: int = 0) -> tuple[list[float], int]:
+        """:meth:`sample` in Python floats, bit for bit: the interpolated target as a list
+        (a fresh one, or one of the buffer's own rows, which the caller must not change)
+        and the index of the segment's right end."""
+        times = self._times
+        if t >= times[-1]:
+            return self.rows[-1], len(times) - 1
+        right = bisect_right(times, t, lo)
+        span = self._spans[right]
+        if not span > 0.0:
+            return self.rows[right], right
+        w = (t - self._t0s[right]) / span
+        if w <= 0.0:
+            return self._starts[right], right
+        start, delta = self._starts[right], self._deltas[right]
+        return [x + d * w for x, d in zip(start, delta, strict=True)], right
 
     def slope(self, t: float) -> FloatArray:
         """Time derivative of :meth:`sample` at *t* (per second): the slope of the segment

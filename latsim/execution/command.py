@@ -130,6 +130,24 @@ class Workspace:
         # plain floats: this runs on every command cycle and numpy is 10x slower on 3 values
         return all(lo <= v <= hi for (lo, hi), v in zip(self._bounds, values, strict=False))
 
+    def clip_floats(self, values: list[float]) -> list[float] | None:
+        """``None`` when :meth:`contains` holds for *values* (Python floats), else a new list
+        with the leading coordinates clipped into the box, bit for bit as :meth:`clip`
+        (numpy's clip is ``max(v, lo)`` then ``min(., hi)`` with ``>`` and ``<``, which
+        also decides between ``0.0`` and ``-0.0``)."""
+        bounds = self._bounds
+        for (lo, hi), v in zip(bounds, values, strict=False):
+            if not lo <= v <= hi:
+                break
+        else:
+            return None
+        clipped = list(values)
+        for i, (lo, hi) in enumerate(bounds):
+            v = clipped[i]
+            v = v if v > lo else lo
+            clipped[i] = v if v < hi else hi
+        return clipped
+
     def clip(self, target: FloatArray) -> FloatArray:
         """A copy of *target* with its leading coordinates clipped into the box."""
         clipped = target.copy()

@@ -13,9 +13,9 @@ from __future__ import annotations
 import math
 from typing import final
 
-from latsim.chunk import ActionChunk, FloatArray
+from latsim.chunk import ActionChunk
 from latsim.errors import ConfigError
-from latsim.execution.base import ExecutorBase, TargetProjection
+from latsim.execution.base import ExecutorBase, Target, TargetProjection
 from latsim.execution.buffer import TIME_TOLERANCE, PointBuffer
 from latsim.execution.command import CommandReason, Workspace
 from latsim.execution.registry import register_strategy
@@ -67,7 +67,7 @@ class LatencyAwareExecutor(ExecutorBase):
         self._buffer = PointBuffer(chunk.intended_times(), chunk.targets, chunk.t_obs, chunk.anchor)
         self._start = 0
 
-    def _next(self, now: float) -> tuple[FloatArray | None, CommandReason, float | None]:
+    def _next(self, now: float) -> tuple[Target | None, CommandReason, float | None]:
         buffer = self._buffer
         if buffer is None:
             return None, CommandReason.NO_CHUNK, None
@@ -75,6 +75,6 @@ class LatencyAwareExecutor(ExecutorBase):
         if tau > buffer.last_time + TIME_TOLERANCE:
             self._start = len(buffer)
             return None, CommandReason.STALE_BUFFER, None
-        target, right = buffer.sample(tau, self._start)
+        target, right = buffer.sample_values(tau, self._start)
         self._start = right
         return target, CommandReason.NEW, tau

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 from typing import final
 
-from latsim.chunk import ActionChunk, FloatArray
-from latsim.execution.base import ExecutorBase, TargetProjection
+from latsim.chunk import ActionChunk
+from latsim.execution.base import ExecutorBase, Target, TargetProjection
 from latsim.execution.blocking import _ArrivalStampedExecutor
 from latsim.execution.buffer import PointBuffer
 from latsim.execution.command import CommandReason, Workspace
@@ -52,13 +52,13 @@ class NaiveAsyncExecutor(ExecutorBase):
         self._buffer = PointBuffer(chunk.intended_times(), chunk.targets, chunk.t_obs, chunk.anchor)
         self._cursor = 0
 
-    def _next(self, now: float) -> tuple[FloatArray | None, CommandReason, float | None]:
+    def _next(self, now: float) -> tuple[Target | None, CommandReason, float | None]:
         buffer = self._buffer
         if buffer is None:
             return None, CommandReason.NO_CHUNK, None
         if self._cursor >= len(buffer):
             return None, CommandReason.BUFFER_END, None
-        target = buffer.targets[self._cursor]
+        target = buffer.rows[self._cursor]
         self._cursor += 1
         return target, CommandReason.NEW, None
 
@@ -81,5 +81,5 @@ class PacedNaiveAsyncExecutor(_ArrivalStampedExecutor):
     def _accept(self, chunk: ActionChunk, now: float) -> None:
         self._stamp(chunk, now, chunk.horizon)
 
-    def _next(self, now: float) -> tuple[FloatArray | None, CommandReason, float | None]:
+    def _next(self, now: float) -> tuple[Target | None, CommandReason, float | None]:
         return self._sample_now(now)

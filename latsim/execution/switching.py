@@ -27,9 +27,9 @@ from __future__ import annotations
 import math
 from typing import final
 
-from latsim.chunk import ActionChunk, FloatArray
+from latsim.chunk import ActionChunk
 from latsim.errors import ConfigError
-from latsim.execution.base import ExecutorBase, TargetProjection
+from latsim.execution.base import ExecutorBase, Target, TargetProjection
 from latsim.execution.buffer import TIME_TOLERANCE, PointBuffer
 from latsim.execution.command import CommandReason, Workspace
 from latsim.execution.registry import register_strategy
@@ -95,7 +95,7 @@ class TimeSampledExecutor(ExecutorBase):
         self._last_tau = tau
         return tau
 
-    def _next(self, now: float) -> tuple[FloatArray | None, CommandReason, float | None]:
+    def _next(self, now: float) -> tuple[Target | None, CommandReason, float | None]:
         buffer = self._buffer
         if buffer is None:
             return None, CommandReason.NO_CHUNK, None
@@ -103,7 +103,7 @@ class TimeSampledExecutor(ExecutorBase):
         if tau > buffer.last_time + TIME_TOLERANCE:
             self._start = len(buffer)
             return None, CommandReason.STALE_BUFFER, None
-        target, right = buffer.sample(tau, self._start)
+        target, right = buffer.sample_values(tau, self._start)
         self._start = right
         return target, CommandReason.NEW, tau
 
@@ -194,7 +194,7 @@ class BlendedLatencyAwareExecutor(TimeSampledExecutor):
         self._switch = now
         self._start = 0
 
-    def _next(self, now: float) -> tuple[FloatArray | None, CommandReason, float | None]:
+    def _next(self, now: float) -> tuple[Target | None, CommandReason, float | None]:
         buffer = self._buffer
         if buffer is None:
             return None, CommandReason.NO_CHUNK, None
@@ -202,21 +202,21 @@ class BlendedLatencyAwareExecutor(TimeSampledExecutor):
         if tau > buffer.last_time + TIME_TOLERANCE:
             self._fading.clear()
             return None, CommandReason.STALE_BUFFER, None
-        target, _ = buffer.sample(tau)
         if not self._fading:
-            return target, CommandReason.NEW, tau
-        # nested blend: the plan each switch faded out of, evaluated oldest first
+            return buffer.sample_values(tau)[0], CommandReason.NEW, tau
+        # nested blend: the plan each switch faded out of, evaluated oldest first (in
+        # Python floats: the same bits as the array form ``value + (own - value) * w``)
         plans = [*self._fading, (buffer, self._switch)]
-        value: FloatArray | None = None
+        value: list[float] | None = None
         for index, (plan, _) in enumerate(plans):
-            own = plan.sample(tau)[0] if tau <= plan.last_time + TIME_TOLERANCE else None
+            own = plan.sample_values(tau)[0] if tau <= plan.last_time + TIME_TOLERANCE else None
             if index == 0 or value is None:
                 value = own
                 continue
             if own is None:
                 continue
             w = min(max((now - plans[index][1]) / self.blend_window, 0.0), 1.0)
-            value = own if w >= 1.0 else value + (own - value) * w
+            value = own if w >= 1.0 else [v + (o - v) * w for v, o in zip(value, own, strict=True)]
         # plans whose successor has fully taken over are gone for good
         while len(self._fading) >= 1:
             successor_switch = self._fading[1][1] if len(self._fading) > 1 else self._switch

@@ -31,6 +31,7 @@ from latsim.geometry.pose import (
     pose9_to_pose7_batch,
     project_pose9,
     project_pose9_batch,
+    project_pose9_floats,
 )
 from latsim.geometry.rotation6d import (
     DEGENERACY_EPS,
@@ -75,6 +76,7 @@ __all__ = [
     "pose9_to_pose7_batch",
     "project_pose9",
     "project_pose9_batch",
+    "project_pose9_floats",
     "rot6d_to_matrix",
     "rot6d_to_matrix_batch",
     "se3_from_rp",

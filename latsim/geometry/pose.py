@@ -167,11 +167,34 @@ def project_pose9(p9: npt.ArrayLike, eps: float = DEGENERACY_EPS) -> FloatArray:
         x = p9.tolist()
     else:
         x = np.asarray(as_float_array("9D pose", p9, (9,)), dtype=np.float64).tolist()
-    px, py, pz = x[0], x[1], x[2]
+    return np.array(project_pose9_floats(x, eps), dtype=np.float64)
+
+
+def project_pose9_floats(x: list[float], eps: float = DEGENERACY_EPS) -> list[float]:
+    """:func:`project_pose9` on nine Python floats, returning a new list: the same numbers
+    bit for bit and the same errors (the executors' per-command path uses this form).
+
+    :raises DataError: on a length other than 9, a non-finite position, or a degenerate
+        rotation.
+    """
+    if len(x) != 9:
+        raise DataError(f"9D pose must have shape (9,), got shape ({len(x)},)")
+    px, py, pz, a1x, a1y, a1z, a2x, a2y, a2z = x
     if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
         raise DataError(f"9D pose position must be finite, got {[px, py, pz]}")
-    b1, b2 = gram_schmidt_columns((x[3], x[4], x[5]), (x[6], x[7], x[8]), eps)
-    return np.array((px, py, pz, *b1, *b2), dtype=np.float64)
+    # gram_schmidt_columns inlined (the same operations in the same order): a call and
+    # four tuples cost as much as the arithmetic here; it raises when a check fails
+    n1 = math.sqrt(a1x * a1x + a1y * a1y + a1z * a1z)
+    if n1 > eps and math.isfinite(n1):
+        b1x, b1y, b1z = a1x / n1, a1y / n1, a1z / n1
+        d = b1x * a2x + b1y * a2y + b1z * a2z
+        ux, uy, uz = a2x - d * b1x, a2y - d * b1y, a2z - d * b1z
+        n2 = math.sqrt(ux * ux + uy * uy + uz * uz)
+        norm_a2 = math.sqrt(a2x * a2x + a2y * a2y + a2z * a2z)
+        if n2 > eps * max(1.0, norm_a2) and math.isfinite(n2):
+            return [px, py, pz, b1x, b1y, b1z, ux / n2, uy / n2, uz / n2]
+    b1, b2 = gram_schmidt_columns((a1x, a1y, a1z), (a2x, a2y, a2z), eps)
+    return [px, py, pz, *b1, *b2]  # a check above failed: the call raised its message
 
 
 def project_pose9_batch(p9: npt.ArrayLike, eps: float = DEGENERACY_EPS) -> FloatArray:
