@@ -41,7 +41,9 @@ FLOAT_FORMS: dict[TargetProjection, Callable[[list[float]], list[float]]] = {
     project_pose9: project_pose9_floats
 }
 """Projections with a form on Python floats that returns the same numbers (bit for bit) and
-raises the same errors; the executors use it on their per-cycle path."""
+raises the same errors; the executors use it on their per-cycle path. A form returns only
+finite numbers (or raises), as :func:`~latsim.geometry.project_pose9_floats` does, so the
+executor's finiteness check is not repeated."""
 
 
 @runtime_checkable
@@ -205,10 +207,31 @@ class ExecutorBase(ABC):
         if isinstance(target, list):
             floats = self._project_floats
             if floats is not None:
-                return self._finish(floats(target), reason, now, sampled_at)
-            if self._project is None:
-                return self._finish(target, reason, now, sampled_at)
-            target = np.array(target, dtype=np.float64)  # for a projection on arrays
+                values = floats(target)  # finite, or it raised
+            elif self._project is not None:  # a projection on arrays only
+                return self._finish_array(
+                    np.array(target, dtype=np.float64), reason, now, sampled_at
+                )
+            elif all(map(math.isfinite, target)):
+                values = target
+            else:
+                return make_command(self._previous, True, CommandReason.NON_FINITE_TARGET, now)
+            clipped = False
+            workspace = self._workspace
+            if workspace is not None:
+                outside = workspace.clip_floats(values)
+                if outside is not None:
+                    values, clipped = outside, True
+            array = np.array(values, dtype=np.float64)
+            array.setflags(write=False)
+            self._previous = array
+            return make_command(array, False, reason, now, sampled_at, clipped)
+        return self._finish_array(target, reason, now, sampled_at)
+
+    def _finish_array(
+        self, target: FloatArray, reason: CommandReason, now: float, sampled_at: float | None
+    ) -> Command:
+        """:meth:`command`'s end for a target given as an array: the same steps in numpy."""
         if self._project is not None:
             target = self._project(target)
         values = target.tolist()
@@ -219,24 +242,6 @@ class ExecutorBase(ABC):
         if clipped and workspace is not None:
             target = workspace.clip(target)
         # sampled targets are fresh arrays or read-only chunk rows: freezing needs no copy
-        target.setflags(write=False)
-        self._previous = target
-        return make_command(target, False, reason, now, sampled_at, clipped)
-
-    def _finish(
-        self, values: list[float], reason: CommandReason, now: float, sampled_at: float | None
-    ) -> Command:
-        """The command of a target given as Python floats (never changed here): the same
-        checks and clipping as the array path, the same bits."""
-        if not all(map(math.isfinite, values)):
-            return make_command(self._previous, True, CommandReason.NON_FINITE_TARGET, now)
-        clipped = False
-        workspace = self._workspace
-        if workspace is not None:
-            outside = workspace.clip_floats(values)
-            if outside is not None:
-                values, clipped = outside, True
-        target = np.array(values, dtype=np.float64)
         target.setflags(write=False)
         self._previous = target
         return make_command(target, False, reason, now, sampled_at, clipped)

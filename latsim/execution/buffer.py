@@ -9,6 +9,9 @@ import numpy as np
 
 from latsim.chunk import FloatArray
 
+_Segment = tuple[float, float, list[float], list[float], list[float]]
+"""``(t0, t1 - t0, x0, x1 - x0, x1)`` of one interpolation segment, in Python floats."""
+
 TIME_TOLERANCE = 1e-9
 """Times closer than this (s) are the same instant: ``0.3 + 3 * 0.1`` must meet a cycle at 0.6."""
 
@@ -28,14 +31,13 @@ class PointBuffer:
     """
 
     __slots__ = (
-        "_deltas",
-        "_spans",
-        "_starts",
-        "_t0s",
+        "_anchor_values",
+        "_nine",
+        "_rows",
+        "_segments",
         "_times",
         "anchor_target",
         "anchor_time",
-        "rows",
         "targets",
     )
 
@@ -46,24 +48,46 @@ class PointBuffer:
         anchor_time: float,
         anchor_target: FloatArray,
     ) -> None:
-        self._times: list[float] = [float(t) for t in times]
+        self._times: list[float] = np.asarray(times, dtype=np.float64).tolist()
         self.targets = targets
         self.anchor_time = float(anchor_time)
         self.anchor_target = anchor_target
-        # Per-segment tables in Python floats, built once per chunk so that a sample (every
-        # command cycle) is a bisect and one multiply-add per coordinate. Segment i ends at
-        # point i and starts at point i - 1 (the anchor for i = 0). Each entry is the float
-        # the array arithmetic of :meth:`sample` produces, so both give the same bits.
-        rows: list[list[float]] = targets.tolist()
-        self.rows = rows
-        """The targets as lists of Python floats (read-only by convention: shared)."""
-        starts = [anchor_target.tolist(), *rows[:-1]]
-        self._starts = starts
-        previous = np.concatenate((anchor_target[None, :], targets[:-1]))
-        self._deltas: list[list[float]] = (targets - previous).tolist()
-        t0s = [self.anchor_time, *self._times[:-1]]
-        self._t0s = t0s
-        self._spans = [t1 - t0 for t0, t1 in zip(t0s, self._times, strict=True)]
+        # Python-float forms, each built on first use and kept: a sample (every command
+        # cycle) is then a bisect and one multiply-add per coordinate, and a chunk pays only
+        # for the segments sampled before the next one replaces it (a few of its 16).
+        self._rows: list[list[float]] | None = None
+        self._anchor_values: list[float] | None = None
+        self._segments: list[_Segment | None] = [None] * len(self._times)
+        self._nine = targets.shape[-1] == 9
+
+    @property
+    def rows(self) -> list[list[float]]:
+        """The targets as lists of Python floats (built on first use; shared: read-only)."""
+        rows = self._rows
+        if rows is None:
+            rows = self._rows = self.targets.tolist()
+        return rows
+
+    def _row(self, index: int) -> list[float]:
+        rows = self._rows
+        return self.targets[index].tolist() if rows is None else rows[index]
+
+    def _segment(self, right: int) -> _Segment:
+        """Segment *right* (from point ``right - 1``, or the anchor, to point *right*) in
+        Python floats: each number is the one the array arithmetic of :meth:`sample`
+        computes, so both give the same bits."""
+        end = self._row(right)
+        if right == 0:
+            t0 = self.anchor_time
+            start = self._anchor_values
+            if start is None:
+                start = self._anchor_values = self.anchor_target.tolist()
+        else:
+            t0, start = self._times[right - 1], self._row(right - 1)
+        delta = [b - a for a, b in zip(start, end, strict=True)]
+        segment = (t0, self._times[right] - t0, start, delta, end)
+        self._segments[right] = segment
+        return segment
 
     def __len__(self) -> int:
         return len(self._times)
@@ -111,15 +135,28 @@ class PointBuffer:
         and the index of the segment's right end."""
         times = self._times
         if t >= times[-1]:
-            return self.rows[-1], len(times) - 1
+            return self._row(-1), len(times) - 1
         right = bisect_right(times, t, lo)
-        span = self._spans[right]
-        if not span > 0.0:
-            return self.rows[right], right
-        w = (t - self._t0s[right]) / span
+        t0, span, start, delta, end = self._segments[right] or self._segment(right)
+        if not span > 0.0:  # t1 <= t0
+            return end, right
+        w = (t - t0) / span
         if w <= 0.0:
-            return self._starts[right], right
-        start, delta = self._starts[right], self._deltas[right]
+            return start, right
+        if self._nine:  # the 9-D poses of every rollout: unrolled, 2.5x the comprehension
+            x0, x1, x2, x3, x4, x5, x6, x7, x8 = start
+            d0, d1, d2, d3, d4, d5, d6, d7, d8 = delta
+            return [
+                x0 + d0 * w,
+                x1 + d1 * w,
+                x2 + d2 * w,
+                x3 + d3 * w,
+                x4 + d4 * w,
+                x5 + d5 * w,
+                x6 + d6 * w,
+                x7 + d7 * w,
+                x8 + d8 * w,
+            ], right
         return [x + d * w for x, d in zip(start, delta, strict=True)], right
 
     def slope(self, t: float) -> FloatArray:

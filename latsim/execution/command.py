@@ -98,6 +98,7 @@ class Workspace:
     lower: FloatArray
     upper: FloatArray
     _bounds: tuple[tuple[float, float], ...] = field(init=False, repr=False, compare=False)
+    _box3: tuple[float, ...] | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         lower = np.array(self.lower, dtype=np.float64).reshape(-1)
@@ -117,7 +118,10 @@ class Workspace:
         upper.setflags(write=False)
         object.__setattr__(self, "lower", lower)
         object.__setattr__(self, "upper", upper)
-        object.__setattr__(self, "_bounds", tuple(zip(lower.tolist(), upper.tolist(), strict=True)))
+        bounds = tuple(zip(lower.tolist(), upper.tolist(), strict=True))
+        object.__setattr__(self, "_bounds", bounds)
+        box = tuple(v for pair in bounds for v in pair) if len(bounds) == 3 else None
+        object.__setattr__(self, "_box3", box)
 
     @property
     def dim(self) -> int:
@@ -136,11 +140,17 @@ class Workspace:
         (numpy's clip is ``max(v, lo)`` then ``min(., hi)`` with ``>`` and ``<``, which
         also decides between ``0.0`` and ``-0.0``)."""
         bounds = self._bounds
-        for (lo, hi), v in zip(bounds, values, strict=False):
-            if not lo <= v <= hi:
-                break
+        box = self._box3
+        if box is not None:  # a position box, unrolled: this runs every command cycle
+            lx, hx, ly, hy, lz, hz = box
+            if lx <= values[0] <= hx and ly <= values[1] <= hy and lz <= values[2] <= hz:
+                return None
         else:
-            return None
+            for (lo, hi), v in zip(bounds, values, strict=False):
+                if not lo <= v <= hi:
+                    break
+            else:
+                return None
         clipped = list(values)
         for i, (lo, hi) in enumerate(bounds):
             v = clipped[i]
