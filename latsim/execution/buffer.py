@@ -38,6 +38,8 @@ class PointBuffer:
         "_times",
         "anchor_target",
         "anchor_time",
+        "first_time",
+        "last_time",
         "targets",
     )
 
@@ -49,6 +51,10 @@ class PointBuffer:
         anchor_target: FloatArray,
     ) -> None:
         self._times: list[float] = np.asarray(times, dtype=np.float64).tolist()
+        self.first_time: float = self._times[0]
+        """Time of the first point."""
+        self.last_time: float = self._times[-1]
+        """Time of the last point."""
         self.targets = targets
         self.anchor_time = float(anchor_time)
         self.anchor_target = anchor_target
@@ -92,16 +98,6 @@ class PointBuffer:
     def __len__(self) -> int:
         return len(self._times)
 
-    @property
-    def first_time(self) -> float:
-        """Time of the first point."""
-        return self._times[0]
-
-    @property
-    def last_time(self) -> float:
-        """Time of the last point."""
-        return self._times[-1]
-
     def time(self, index: int) -> float:
         """Time of point *index* (0-based)."""
         return self._times[index]
@@ -143,21 +139,7 @@ class PointBuffer:
         w = (t - t0) / span
         if w <= 0.0:
             return start, right
-        if self._nine:  # the 9-D poses of every rollout: unrolled, 2.5x the comprehension
-            x0, x1, x2, x3, x4, x5, x6, x7, x8 = start
-            d0, d1, d2, d3, d4, d5, d6, d7, d8 = delta
-            return [
-                x0 + d0 * w,
-                x1 + d1 * w,
-                x2 + d2 * w,
-                x3 + d3 * w,
-                x4 + d4 * w,
-                x5 + d5 * w,
-                x6 + d6 * w,
-                x7 + d7 * w,
-                x8 + d8 * w,
-            ], right
-        return [x + d * w for x, d in zip(start, delta, strict=True)], right
+        return (mix9 if self._nine else mix)(start, delta, w), right
 
     def slope(self, t: float) -> FloatArray:
         """Time derivative of :meth:`sample` at *t* (per second): the slope of the segment
@@ -175,6 +157,29 @@ class PointBuffer:
             return np.zeros_like(x1)
         result: FloatArray = (x1 - x0) / (t1 - t0)
         return result
+
+
+def mix(start: list[float], delta: list[float], w: float) -> list[float]:
+    """``start + delta * w`` per coordinate, in Python floats (the bits of the array form)."""
+    return [x + d * w for x, d in zip(start, delta, strict=True)]
+
+
+def mix9(start: list[float], delta: list[float], w: float) -> list[float]:
+    """:func:`mix` of nine coordinates (the 9-D poses of every rollout), unrolled: 2.5x
+    faster than the comprehension."""
+    x0, x1, x2, x3, x4, x5, x6, x7, x8 = start
+    d0, d1, d2, d3, d4, d5, d6, d7, d8 = delta
+    return [
+        x0 + d0 * w,
+        x1 + d1 * w,
+        x2 + d2 * w,
+        x3 + d3 * w,
+        x4 + d4 * w,
+        x5 + d5 * w,
+        x6 + d6 * w,
+        x7 + d7 * w,
+        x8 + d8 * w,
+    ]
 
 
 def stamped(start: float, step: float, count: int) -> FloatArray:

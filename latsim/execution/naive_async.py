@@ -58,7 +58,10 @@ class NaiveAsyncExecutor(ExecutorBase):
             return None, CommandReason.NO_CHUNK, None
         if self._cursor >= len(buffer):
             return None, CommandReason.BUFFER_END, None
-        target = buffer.rows[self._cursor]
+        # without a projection the row itself is cheapest (no list, no new array)
+        target = (
+            buffer.targets[self._cursor] if self._project is None else buffer.rows[self._cursor]
+        )
         self._cursor += 1
         return target, CommandReason.NEW, None
 

@@ -48,6 +48,26 @@ def covers(buffer: PointBuffer, t: float) -> bool:
     return buffer.anchor_time - TIME_TOLERANCE <= t <= buffer.last_time + TIME_TOLERANCE
 
 
+def _fade(value: list[float], own: list[float], w: float) -> list[float]:
+    """``value + (own - value) * w`` per coordinate in Python floats (the array form's bits);
+    nine coordinates, every rollout's poses, unrolled."""
+    if len(value) != 9:
+        return [v + (o - v) * w for v, o in zip(value, own, strict=True)]
+    v0, v1, v2, v3, v4, v5, v6, v7, v8 = value
+    o0, o1, o2, o3, o4, o5, o6, o7, o8 = own
+    return [
+        v0 + (o0 - v0) * w,
+        v1 + (o1 - v1) * w,
+        v2 + (o2 - v2) * w,
+        v3 + (o3 - v3) * w,
+        v4 + (o4 - v4) * w,
+        v5 + (o5 - v5) * w,
+        v6 + (o6 - v6) * w,
+        v7 + (o7 - v7) * w,
+        v8 + (o8 - v8) * w,
+    ]
+
+
 def chunk_buffer(chunk: ActionChunk) -> PointBuffer:
     """LAE's buffer of *chunk*: its targets at ``t_obs + i * dt`` behind its anchor."""
     return PointBuffer(chunk.intended_times(), chunk.targets, chunk.t_obs, chunk.anchor)
@@ -91,7 +111,9 @@ class TimeSampledExecutor(ExecutorBase):
 
     def _tau(self, now: float) -> float:
         # a sample time never goes back, even if delta shrinks faster than time passes
-        tau = max(now + self._delta(now), self._last_tau)
+        tau = now + self._delta(now)
+        if tau < self._last_tau:
+            tau = self._last_tau
         self._last_tau = tau
         return tau
 
@@ -216,7 +238,7 @@ class BlendedLatencyAwareExecutor(TimeSampledExecutor):
             if own is None:
                 continue
             w = min(max((now - plans[index][1]) / self.blend_window, 0.0), 1.0)
-            value = own if w >= 1.0 else [v + (o - v) * w for v, o in zip(value, own, strict=True)]
+            value = own if w >= 1.0 else _fade(value, own, w)
         # plans whose successor has fully taken over are gone for good
         while len(self._fading) >= 1:
             successor_switch = self._fading[1][1] if len(self._fading) > 1 else self._switch

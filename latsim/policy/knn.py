@@ -61,7 +61,12 @@ from latsim.policy.fields import (
     require_mapping,
     require_str,
 )
-from latsim.policy.modality import layout_from_dict, layout_to_dict, scale_by_modality
+from latsim.policy.modality import (
+    layout_from_dict,
+    layout_to_dict,
+    modality_weights,
+    scale_by_modality,
+)
 from latsim.policy.normalization import PAPER_QUANTILES, QuantileNormalizer
 from latsim.policy.observation import Observation
 from latsim.policy.protocol import latest_observation
@@ -199,6 +204,7 @@ class KNNPolicy:
         self._action_normalizer = action_normalizer
         self._metadata = _json_metadata(metadata)
         self._sha256 = _arrays_sha256(obs, act)
+        self._weights = modality_weights(layout)
         embedded = np.ascontiguousarray(
             scale_by_modality(layout, observation_normalizer.transform(obs))
         )
@@ -215,7 +221,8 @@ class KNNPolicy:
         self._tolerance_factor = 2.0 * (2 * obs_dim + 3) * _EPS
         self._tolerance_floor = 8.0 * obs_dim * _SMALLEST_SUBNORMAL
         self._n_candidates = min(n_samples, self._k + _EXTRA_CANDIDATES)
-        self._blas = ThreadpoolController().select(user_api="blas")
+        blas = ThreadpoolController().select(user_api="blas")
+        self._blas_libraries = tuple(blas.lib_controllers)
 
     @classmethod
     def fit(
@@ -339,7 +346,10 @@ class KNNPolicy:
             raise DataError(
                 f"observation vector must be finite, found {float(array[bad])!r} at index {bad}"
             )
-        return scale_by_modality(self._layout, self._observation_normalizer.transform(array))
+        # transform and scale_by_modality without their checks (done above): the same numbers
+        embedded = self._observation_normalizer.transform_checked(array)
+        np.multiply(embedded, self._weights, out=embedded)
+        return embedded
 
     def _squared_distances(self, rows: IntArray | None, query: FloatArray) -> FloatArray:
         """The rule's ``sum_j (e_j - q_j)**2`` of the given rows (all if None)."""
@@ -360,9 +370,21 @@ class KNNPolicy:
         # against 1 ms on one thread. The limit itself costs 20-50 us per call. The lock
         # keeps concurrent queries from saving each other's limit as the value to restore
         # (which would leave BLAS single-threaded for good).
-        with _BLAS_LIMIT_LOCK, self._blas.limit(limits=1):
-            products = self._embedded @ query
-            query_sq_norm = float(query @ query)
+        # threadpoolctl's limit() context costs 20-180 us per call (it re-reads every
+        # library's info); its two calls per library, get and set, cost about 1 us each.
+        with _BLAS_LIMIT_LOCK:
+            libraries = self._blas_libraries
+            saved = [library.get_num_threads() for library in libraries]
+            for library, threads in zip(libraries, saved, strict=True):
+                if threads != 1:
+                    library.set_num_threads(1)
+            try:
+                products = self._embedded @ query
+                query_sq_norm = float(query @ query)
+            finally:
+                for library, threads in zip(libraries, saved, strict=True):
+                    if threads != 1:
+                        library.set_num_threads(threads)
         approximate = self._sq_norms - 2.0 * products
         candidates = np.argpartition(approximate, self._n_candidates - 1)
         found: IntArray = candidates[: self._n_candidates]
@@ -407,7 +429,7 @@ class KNNPolicy:
             t_obs=observation.t_obs,
             dt=self._dt,
             anchor=observation.anchor,
-            actions=self._action_normalizer.inverse(mean),
+            actions=self._action_normalizer.inverse_checked(mean),
         )
 
     def describe(self) -> dict[str, Any]:

@@ -195,6 +195,22 @@ class QuantileNormalizer:
         result: FloatArray = (array + self._shift) * self._half_range + self.lower
         return result
 
+    def transform_checked(self, array: FloatArray) -> FloatArray:
+        """:meth:`transform` of a float64 array ``(..., d)`` the caller has checked: the
+        same numbers, in a new array, without the checks (a policy's per-query path)."""
+        result = np.subtract(array, self.lower)
+        np.multiply(result, self._scale, out=result)
+        np.subtract(result, self._shift, out=result)
+        return result
+
+    def inverse_checked(self, normalised: FloatArray) -> FloatArray:
+        """:meth:`inverse` of a float64 array ``(..., d)`` the caller has checked: the
+        same numbers, in a new array, without the checks."""
+        result = np.add(normalised, self._shift)
+        np.multiply(result, self._half_range, out=result)
+        np.add(result, self.lower, out=result)
+        return result
+
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready description; :meth:`from_dict` rebuilds an identical normaliser."""
         return {
