@@ -77,6 +77,33 @@ class ActionChunk:
         object.__setattr__(self, "actions", actions)
         object.__setattr__(self, "targets", targets)
 
+    @classmethod
+    def of_checked(
+        cls, t_obs: float, dt: float, anchor: FloatArray, actions: FloatArray
+    ) -> ActionChunk:
+        """The chunk the constructor builds, without its copies, for a caller that has
+        checked its arguments (a policy's per-query path): *t_obs* a finite float, *dt* a
+        finite float > 0, *anchor* a read-only float64 ``(d,)`` array (an
+        :class:`~latsim.policy.Observation`'s), *actions* a new float64 ``(Tp, d)`` array
+        that the chunk takes over and freezes. A writable anchor or a non-finite target
+        (so a non-finite anchor or action) goes to the constructor, which copies, or raises
+        its :class:`InvalidChunkError`."""
+        targets = anchor + actions
+        if anchor.flags.writeable or not np.isfinite(targets).all():
+            return cls(t_obs, dt, anchor, actions)
+        actions.setflags(write=False)
+        targets.setflags(write=False)
+        chunk: ActionChunk = object.__new__(cls)
+        for name, value in (
+            ("t_obs", t_obs),
+            ("dt", dt),
+            ("anchor", anchor),
+            ("actions", actions),
+            ("targets", targets),
+        ):
+            object.__setattr__(chunk, name, value)
+        return chunk
+
     @property
     def horizon(self) -> int:
         """Number of actions ``Tp``."""

@@ -425,11 +425,12 @@ class KNNPolicy:
             )
         chosen = self.neighbours(observation.vector)
         mean = self._normalised_actions[chosen].mean(axis=0)
-        return ActionChunk(
-            t_obs=observation.t_obs,
-            dt=self._dt,
-            anchor=observation.anchor,
-            actions=self._action_normalizer.inverse_checked(mean),
+        # an Observation's anchor is a read-only finite float64 vector, checked above
+        return ActionChunk.of_checked(
+            observation.t_obs,
+            self._dt,
+            observation.anchor,
+            self._action_normalizer.inverse_checked(mean),
         )
 
     def describe(self) -> dict[str, Any]:
