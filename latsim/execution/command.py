@@ -98,6 +98,7 @@ class Workspace:
     lower: FloatArray
     upper: FloatArray
     _bounds: tuple[tuple[float, float], ...] = field(init=False, repr=False, compare=False)
+    _box3: tuple[float, ...] | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         lower = np.array(self.lower, dtype=np.float64).reshape(-1)
@@ -117,7 +118,10 @@ class Workspace:
         upper.setflags(write=False)
         object.__setattr__(self, "lower", lower)
         object.__setattr__(self, "upper", upper)
-        object.__setattr__(self, "_bounds", tuple(zip(lower.tolist(), upper.tolist(), strict=True)))
+        bounds = tuple(zip(lower.tolist(), upper.tolist(), strict=True))
+        object.__setattr__(self, "_bounds", bounds)
+        box = tuple(v for pair in bounds for v in pair) if len(bounds) == 3 else None
+        object.__setattr__(self, "_box3", box)
 
     @property
     def dim(self) -> int:
@@ -129,6 +133,30 @@ class Workspace:
         values = target.tolist() if isinstance(target, np.ndarray) else target
         # plain floats: this runs on every command cycle and numpy is 10x slower on 3 values
         return all(lo <= v <= hi for (lo, hi), v in zip(self._bounds, values, strict=False))
+
+    def clip_floats(self, values: list[float]) -> list[float] | None:
+        """``None`` when :meth:`contains` holds for *values* (Python floats), else a new list
+        with the leading coordinates clipped into the box, bit for bit as :meth:`clip`
+        (numpy's clip is ``max(v, lo)`` then ``min(., hi)`` with ``>`` and ``<``, which
+        also decides between ``0.0`` and ``-0.0``)."""
+        bounds = self._bounds
+        box = self._box3
+        if box is not None:  # a position box, unrolled: this runs every command cycle
+            lx, hx, ly, hy, lz, hz = box
+            if lx <= values[0] <= hx and ly <= values[1] <= hy and lz <= values[2] <= hz:
+                return None
+        else:
+            for (lo, hi), v in zip(bounds, values, strict=False):
+                if not lo <= v <= hi:
+                    break
+            else:
+                return None
+        clipped = list(values)
+        for i, (lo, hi) in enumerate(bounds):
+            v = clipped[i]
+            v = v if v > lo else lo
+            clipped[i] = v if v < hi else hi
+        return clipped
 
     def clip(self, target: FloatArray) -> FloatArray:
         """A copy of *target* with its leading coordinates clipped into the box."""
