@@ -128,6 +128,7 @@ def run(args: argparse.Namespace, policy_for: Any) -> int:
         duration_s=args.duration_s if args.duration_s is not None else scenario.setup.timeout_s,
         watchdog_s=args.watchdog_ms / 1000.0,
         limits=_limits(args, cell),
+        inference_worker=args.inference_worker,
     )
     clock = _clock(cell, args.time_scale)
     with EgmServer(EgmSession(cell.robotware), listen, clock) as server:
@@ -163,7 +164,9 @@ def run(args: argparse.Namespace, policy_for: Any) -> int:
         f"{m['egm_stats']['replies']} replies to {m['egm_stats']['accepted']} EgmRobot, "
         f"{m['ft_stats']['lost']} F/T packets lost; trace in {args.out}"
     )
-    return 0
+    from latsim_egm.cli import report_failure
+
+    return report_failure(result)
 
 
 __all__ = ["run", "teleop"]

@@ -16,11 +16,14 @@ import sys
 from collections.abc import Callable, Sequence
 from importlib import metadata
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from latsim.errors import LatsimError
 
 from latsim_egm import __version__
+
+if TYPE_CHECKING:
+    from latsim_egm.runner import RunnerResult
 
 
 class UsageError(Exception):
@@ -110,11 +113,14 @@ def _add_scenario(parser: argparse.ArgumentParser) -> None:
 def _add_run(commands: argparse._SubParsersAction[_Parser]) -> None:
     from latsim.execution import STRATEGIES
 
+    from latsim_egm.inference import WORKER_KINDS
+
     run = commands.add_parser(
         "run",
         help="run an executor against an EGM controller (real or virtual)",
-        description="Serve one EGM channel: the policy in a worker thread, the executor and "
-        "the safety limits on every reply, the run recorded as a latsim trace.",
+        description="Serve one EGM channel: the policy in a worker (a child process by "
+        "default), the executor and the safety limits on every reply, the run recorded as a "
+        "latsim trace.",
     )
     run.add_argument(
         "--listen",
@@ -134,6 +140,14 @@ def _add_run(commands: argparse._SubParsersAction[_Parser]) -> None:
         type=_number(0.0, 10_000.0),
         default=0.0,
         help="simulated latency added to each inference (default 0)",
+    )
+    run.add_argument(
+        "--inference-worker",
+        choices=list(WORKER_KINDS),
+        default=WORKER_KINDS[0],
+        help="where the policy runs: 'process' (default: a child process, loaded there from "
+        "POLICY_DIR, so its Python never holds the reply path's GIL) or 'thread' (in the "
+        "runner's process)",
     )
     run.add_argument("--out", required=True, metavar="TRACE.parquet")
     run.add_argument(
@@ -417,32 +431,36 @@ def _run(args: argparse.Namespace) -> int:
 
     from latsim.clock import WallClock
     from latsim.errors import ConfigError
-    from latsim.policy import POLICY_FILE, KNNPolicy, Policy
+    from latsim.policy import POLICY_FILE
     from latsim.sim.path_policy import PathPolicy
     from latsim.sim.scenario import Scenario
 
     from latsim_egm.codec import RobotWare
+    from latsim_egm.inference import PolicyDirectory, PolicySource
     from latsim_egm.runner import EgmRunner, RunnerConfig
     from latsim_egm.safety import SafetyLimits
     from latsim_egm.session import EgmSession
     from latsim_egm.transport import EgmServer, parse_address
 
-    def policy_for(scenario: Scenario) -> Policy:
+    def policy_for(scenario: Scenario) -> PolicySource:
         if args.policy == "path":
             return PathPolicy.insertion(
                 scenario.task, 0.02, start=tuple(scenario.setup.start_tcp_m)
             )
         from latsim.sim.runs import check_policy_matches
 
-        knn = KNNPolicy.load(args.policy)
-        for warning in check_policy_matches(
-            scenario,
-            knn.metadata,
-            Path(args.policy) / POLICY_FILE,
-            allow_mismatch=args.allow_mismatch,
-        ):
-            print(f"latsim-egm: warning: {warning}", file=sys.stderr)
-        return knn
+        # the worker loads the policy (in its process); here only its metadata is read, for
+        # the check (an unreadable file is reported by the worker's load, naming it)
+        metadata = _policy_metadata(Path(args.policy) / POLICY_FILE)
+        if metadata is not None:
+            for warning in check_policy_matches(
+                scenario,
+                metadata,
+                Path(args.policy) / POLICY_FILE,
+                allow_mismatch=args.allow_mismatch,
+            ):
+                print(f"latsim-egm: warning: {warning}", file=sys.stderr)
+        return PolicyDirectory(str(args.policy))
 
     if args.cell is not None:
         from latsim_egm import cell_cli
@@ -469,6 +487,7 @@ def _run(args: argparse.Namespace) -> int:
         watchdog_s=args.watchdog_ms / 1000.0,
         limits=limits,
         speed_feedforward=args.speed_feedforward,
+        inference_worker=args.inference_worker,
     )
     clock = WallClock()
     with EgmServer(EgmSession(RobotWare.parse(args.robotware)), listen, clock) as server:
@@ -476,10 +495,18 @@ def _run(args: argparse.Namespace) -> int:
         print(f"latsim-egm run: listening on {host}:{port} ({args.strategy})", file=sys.stderr)
         runner = EgmRunner(server, scenario, policy, config, clock)
         try:
+            startup = runner.prepare()
+            print(
+                f"latsim-egm run: policy ready in its {args.inference_worker} worker "
+                f"({startup:.2f} s)",
+                file=sys.stderr,
+            )
             result = runner.run()
         except KeyboardInterrupt:
             print("latsim-egm run: interrupted", file=sys.stderr)
             return 130
+        finally:
+            runner.close()
     result.write(args.out)
     m = result.metadata
     print(
@@ -487,7 +514,30 @@ def _run(args: argparse.Namespace) -> int:
         f"{m['egm_stats']['replies']} replies to {m['egm_stats']['accepted']} EgmRobot; "
         f"trace in {args.out}"
     )
-    return 0
+    return report_failure(result)
+
+
+def report_failure(result: RunnerResult) -> int:
+    """0, or 2 after printing the inference worker's failure (the run held from then on;
+    its trace has been written)."""
+    if result.error is None:
+        return 0
+    print(
+        f"latsim-egm: error: {result.error} (the run held the robot from then on)", file=sys.stderr
+    )
+    return 2
+
+
+def _policy_metadata(path: Path) -> dict[str, Any] | None:
+    """The ``metadata`` of a ``policy.json``, or ``None`` if it cannot be read."""
+    import json
+
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    found = document.get("metadata") if isinstance(document, dict) else None
+    return found if isinstance(found, dict) else None
 
 
 def _teleop(args: argparse.Namespace) -> int:

@@ -11,9 +11,14 @@ trace. Per poll that brings new feedback it
    :class:`~latsim_egm.safety.SafetyFilter` and sends the one reply;
 4. only then records the trace rows and submits an inference request, if one was asked for.
 
-The policy runs in one worker thread (:class:`InferenceWorker`) fed through a queue, so
-inference never sits on the reply path; ``inference_latency_s`` adds a simulated latency
-before the chunk is handed back. By default the image modality is fed zeros and the wrench is
+The policy runs in one worker (:mod:`latsim_egm.inference`; by default a child process, so
+its Python never holds the GIL the reply path needs), so inference never sits on the reply
+path; the loop takes finished chunks between cycles when the worker's fd wakes its
+``select``. ``inference_latency_s`` adds a simulated latency before the chunk is handed
+back. If the worker fails (the policy raises, the inference process dies) the run faults
+(``inference`` in the ``fault`` stream), every later reply holds the fed-back pose (safety
+reason ``inference-failed``) until the run ends, and :attr:`RunnerResult.error` says why.
+By default the image modality is fed zeros and the wrench is
 EGM's ``measuredForce``; on a cell (``measurements`` = :class:`latsim_egm.cell.CellMeasurements`,
 ``blank=()``) the F/T driver and the camera feed them.
 
@@ -32,11 +37,8 @@ simulation) plus ``reply`` (what was sent, the safety reason, the datagram-to-re
 
 from __future__ import annotations
 
-import contextlib
 import math
-import queue
 import select
-import socket
 import sys
 import threading
 import time
@@ -50,14 +52,20 @@ from latsim import __version__ as latsim_version
 from latsim.clock import Clock
 from latsim.execution import Command, ExecutorBase, Workspace, strategy_spec
 from latsim.geometry import pose9_to_pose7, project_pose9
-from latsim.policy import Policy
-from latsim.runtime import InferenceRequest, InferenceResult, Runtime
+from latsim.runtime import InferenceRequest, Runtime
 from latsim.sensing import StreamBuffer
 from latsim.sim.scenario import Scenario
 from latsim.trace import TraceRecorder, write_trace
 
 from latsim_egm import __version__
 from latsim_egm.codec import MotorState
+from latsim_egm.inference import (
+    InferenceFailed,
+    InferenceWorker,
+    PolicySource,
+    WorkerKind,
+    make_worker,
+)
 from latsim_egm.safety import Decision, SafetyFilter, SafetyLimits
 from latsim_egm.session import CartesianPose, CartesianVelocity, EgmSession
 from latsim_egm.transport import EgmServer, Poll
@@ -111,79 +119,6 @@ class EgmMeasurements:
                 buffer.append_sample(t_capture, t_receive, value)
 
 
-class InferenceWorker:
-    """Runs the policy in one thread; requests in, ``(request, result)`` out, in order.
-
-    :param runtime: its :meth:`~latsim.runtime.Runtime.infer` is called here only.
-    :param clock: times the extra latency.
-    :param extra_latency_s: simulated latency added after the compute, before hand-over.
-    """
-
-    def __init__(self, runtime: Runtime, clock: Clock, extra_latency_s: float = 0.0) -> None:
-        self._runtime = runtime
-        self._clock = clock
-        self._extra = extra_latency_s
-        self._requests: queue.Queue[InferenceRequest | None] = queue.Queue()
-        self.results: queue.Queue[tuple[InferenceRequest, InferenceResult]] = queue.Queue()
-        # one byte per result wakes the EGM loop's select, so it takes a chunk between
-        # cycles rather than on the reply path
-        self._wake_r, self._wake_w = socket.socketpair()
-        self._wake_r.setblocking(False)
-        self._wake_w.setblocking(False)
-        self._stop = threading.Event()
-        self.error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, name="latsim-egm-inference", daemon=True)
-        self._thread.start()
-
-    def submit(self, request: InferenceRequest) -> None:
-        """Queue *request* (returns at once)."""
-        self._requests.put(request)
-
-    def _run(self) -> None:
-        clock = self._clock
-        while True:
-            request = self._requests.get()
-            if request is None:
-                return
-            try:
-                start = clock.now()
-                result = self._runtime.infer(request)
-                if self._extra > 0.0:
-                    deadline = start + result.compute_s + self._extra
-                    while not self._stop.is_set():
-                        wait = clock.seconds_until(deadline)
-                        if wait <= 0.0:
-                            break
-                        self._stop.wait(min(wait, 0.05))
-            except BaseException as exc:  # reported by the EGM loop, which stops
-                self.error = exc
-                return
-            self.results.put((request, result))
-            self._wake()
-
-    def fileno(self) -> int:
-        """Readable when a result is waiting in :attr:`results` (for ``select``)."""
-        return self._wake_r.fileno()
-
-    def clear_wake(self) -> None:
-        """Consume the wake-up bytes (call before draining :attr:`results`)."""
-        with contextlib.suppress(OSError):  # BlockingIOError: drained
-            while self._wake_r.recv(4096):
-                pass
-
-    def _wake(self) -> None:
-        with contextlib.suppress(OSError):  # full of wake-ups already: one is enough
-            self._wake_w.send(b"\0")
-
-    def close(self, timeout_s: float = 5.0) -> None:
-        """Stop the worker (a running inference finishes first)."""
-        self._stop.set()
-        self._requests.put(None)
-        self._thread.join(timeout_s)
-        self._wake_r.close()
-        self._wake_w.close()
-
-
 @dataclass(frozen=True, slots=True)
 class RunnerConfig:
     """How one run goes.
@@ -195,6 +130,8 @@ class RunnerConfig:
     :param poll_s: longest wait per poll while idle (s, on the clock).
     :param stop_when_seated: end the run once the controller reports seated for the dwell.
     :param limits: the safety limits.
+    :param inference_worker: ``process`` (default: the policy in a child process) or
+        ``thread`` (in this process; any policy object, no start-up cost).
     :param speed_feedforward: send ``speedRef``: the slope of the executor's interpolation at
         the command's sample time (:meth:`~latsim.execution.ExecutorBase.interpolation_slope`),
         zero when the executor or the safety filter holds or alters the target, and for NAE
@@ -211,14 +148,21 @@ class RunnerConfig:
     stop_when_seated: bool = True
     limits: SafetyLimits = field(default_factory=SafetyLimits)
     speed_feedforward: bool = False
+    inference_worker: WorkerKind = "process"
 
 
 @dataclass(frozen=True, slots=True)
 class RunnerResult:
-    """A finished run: its trace (as written by :meth:`write`) and what happened."""
+    """A finished run: its trace (as written by :meth:`write`) and what happened.
+
+    :param error: the inference worker's failure, when it failed during the run (the run
+        then held the robot from that point on; ``metadata["reason"]`` is
+        ``inference-failed``).
+    """
 
     table: Any
     metadata: dict[str, Any]
+    error: InferenceFailed | None = None
 
     def write(self, path: str) -> None:
         """Write the trace as one Parquet file (atomically)."""
@@ -235,10 +179,10 @@ def make_executor(scenario: Scenario, strategy: str) -> ExecutorBase:
 
 
 SWITCH_INTERVAL_S = 0.0002
-"""The interpreter's thread switch interval while the runner serves (Python's default is
-5 ms): the inference worker's Python code (HOG, the k-NN's glue) otherwise keeps the GIL for
-up to 5 ms at a time, so the reply thread would reach ``recvfrom`` after the controller's next
-4 ms sample and miss it."""
+"""The interpreter's thread switch interval while the runner serves with a thread worker
+(Python's default is 5 ms): the worker's Python code (HOG, the k-NN's glue) otherwise keeps
+the GIL for up to 5 ms at a time, so the reply thread would reach ``recvfrom`` after the
+controller's next 4 ms sample and miss it. The process worker does not need it."""
 
 
 class EgmRunner:
@@ -246,8 +190,9 @@ class EgmRunner:
 
     :param server: the bound UDP server (its session's RobotWare is the wire format).
     :param scenario: the executor settings, the seat dwell, the workspace.
-    :param policy: the policy the worker runs.
-    :param config: strategy, latency, limits, duration.
+    :param policy: the policy the worker runs: a policy object (pickled to the inference
+        process) or a :class:`~latsim_egm.inference.PolicyDirectory` (loaded there).
+    :param config: strategy, latency, limits, duration, the worker kind.
     :param clock: wall time (or a shared :class:`~latsim.clock.ScaledWallClock`); the server
         must stamp with the same clock.
     """
@@ -256,7 +201,7 @@ class EgmRunner:
         self,
         server: EgmServer,
         scenario: Scenario,
-        policy: Policy,
+        policy: PolicySource,
         config: RunnerConfig,
         clock: Clock,
         *,
@@ -279,34 +224,74 @@ class EgmRunner:
         self.safety = SafetyFilter(config.limits)
         self._policy = policy
         self.faults: list[tuple[float, str, bool, str]] = []
+        self._worker: InferenceWorker | None = None
+        self.worker_startup_s: float | None = None
+        """Wall seconds the worker took to start and load the policy (:meth:`prepare`)."""
 
     @property
     def session(self) -> EgmSession:
         """The server's protocol session."""
         return self.server.session
 
-    def run(self) -> RunnerResult:
-        """Serve the controller until seated, the duration or :attr:`stop`."""
-        clock = ShiftedClock(self._wall, self._wall.now())
-        self.clock = clock
-        self.server.retime(clock)
-        self.measurements.retime(clock)
-        runtime = Runtime(
-            self.executor,
-            self._policy,
-            self.measurements,
-            clock=clock,
-            trace=self.trace,
-            blank=self._blank,
-        )
-        worker = InferenceWorker(runtime, clock, self.config.inference_latency_s)
-        previous = sys.getswitchinterval()
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
-        try:
-            return self._loop(clock, runtime, worker)
-        finally:
-            sys.setswitchinterval(previous)
+    def prepare(self) -> float:
+        """Start the inference worker and wait until its policy is loaded (:meth:`run` does
+        it if not done); returns the wall seconds it took (also :attr:`worker_startup_s`).
+
+        Call it before the controller starts sending to keep the start-up out of the run.
+
+        :raises InferenceFailed: the policy failed to load (naming the directory) or the
+            inference process died.
+        """
+        if self._worker is None:
+            # the base clock: the worker only takes differences of its readings
+            worker = make_worker(
+                self.config.inference_worker,
+                self._policy,
+                self._wall,
+                self.config.inference_latency_s,
+            )
+            self.worker_startup_s = worker.start()
+            self._worker = worker
+        assert self.worker_startup_s is not None
+        return self.worker_startup_s
+
+    def close(self) -> None:
+        """Stop the inference worker (:meth:`run` does it when it returns or raises)."""
+        worker, self._worker = self._worker, None
+        if worker is not None:
             worker.close()
+
+    def run(self) -> RunnerResult:
+        """Serve the controller until seated, the duration or :attr:`stop`.
+
+        The inference worker is stopped when this returns or raises (KeyboardInterrupt
+        included).
+        """
+        try:
+            self.prepare()
+            worker = self._worker
+            assert worker is not None
+            clock = ShiftedClock(self._wall, self._wall.now())
+            self.clock = clock
+            self.server.retime(clock)
+            self.measurements.retime(clock)
+            runtime = Runtime(
+                self.executor,
+                _RemotePolicy(),
+                self.measurements,
+                clock=clock,
+                trace=self.trace,
+                blank=self._blank,
+            )
+            previous = sys.getswitchinterval()
+            if worker.kind == "thread":
+                sys.setswitchinterval(SWITCH_INTERVAL_S)
+            try:
+                return self._loop(clock, runtime, worker)
+            finally:
+                sys.setswitchinterval(previous)
+        finally:
+            self.close()
 
     def _fault(self, t: float, kind: str, active: bool, detail: str) -> None:
         self.faults.append((t, kind, active, detail))
@@ -325,14 +310,14 @@ class EgmRunner:
         reason = "duration"
         in_flight = 0
         server_fd, worker_fd = server.fileno(), worker.fileno()
+        watched = [server_fd, worker_fd]
+        failed: InferenceFailed | None = None
         pose_of = _PoseOf()
         now = clock.now()
         while True:
             if self.stop.is_set():
                 reason = "stopped"
                 break
-            if worker.error is not None:
-                raise worker.error
             now = clock.now()
             if now >= cfg.duration_s:
                 reason = "duration"
@@ -340,11 +325,17 @@ class EgmRunner:
             wait = clock.seconds_until(min(now + cfg.poll_s, cfg.duration_s))
             if last_feedback is not None and not silent:
                 wait = min(wait, clock.seconds_until(last_feedback + cfg.watchdog_s))
-            ready, _, _ = select.select([server_fd, worker_fd], [], [], max(0.0, wait))
+            ready, _, _ = select.select(watched, [], [], max(0.0, wait))
             poll = server.poll(0.0) if server_fd in ready else _NOTHING
-            if worker_fd in ready and poll.feedback is None:
+            if worker_fd in ready and poll.feedback is None and failed is None:
                 # between cycles: hand over the chunks and ask for the next inference
-                in_flight -= self._take_chunks(runtime, worker, clock.now())
+                try:
+                    in_flight -= self._take_chunks(runtime, worker, clock.now())
+                except InferenceFailed as exc:
+                    failed = exc
+                    watched = [server_fd]  # a dead child's pipe stays readable
+                    self.safety.latch("inference-failed")
+                    self._fault(clock.now(), "inference", True, f"{exc}: holding")
             feedback, sender = poll.feedback, poll.sender
             if feedback is None or sender is None:
                 now = clock.now()
@@ -392,9 +383,10 @@ class EgmRunner:
             sent = reply is not None and server.reply(reply, sender)
             service_s = time.perf_counter() - poll.read_perf if poll.read_perf else math.nan
             # -- after the reply: inference, trace ---------------------------------------
-            for request in requests:
-                in_flight += 1
-                worker.submit(request)
+            if failed is None:
+                for request in requests:
+                    in_flight += 1
+                    worker.submit(request)
             if self.safety.force_fault is not None and not force_reported:
                 force_reported = True
                 self._fault(t_rx, "force-limit", True, self.safety.force_fault)
@@ -464,7 +456,9 @@ class EgmRunner:
                     break
             else:
                 seated_since = None
-        return self._result(runtime, reason, onset, completion, now)
+        if failed is not None:
+            reason = "inference-failed"
+        return self._result(runtime, reason, onset, completion, now, failed)
 
     def _take_chunks(self, runtime: Runtime, worker: InferenceWorker, now: float) -> int:
         """Give the executor every finished chunk (off the reply path); returns how many.
@@ -474,18 +468,14 @@ class EgmRunner:
         what the simulated cell does too, where a chunk is used from the first command
         cycle after its arrival.
         """
-        worker.clear_wake()
         taken = 0
-        while True:
-            try:
-                request, result = worker.results.get_nowait()
-            except queue.Empty:
-                return taken
+        for request, result in worker.take():
             taken += 1
             following = runtime.on_chunk(request, result, now, compute_s=result.compute_s)
             if following is not None:
                 worker.submit(following)
                 taken -= 1  # in flight again
+        return taken
 
     def _feedforward(self, command: Command, decision: Decision) -> CartesianVelocity:
         """The ``speedRef`` for this reply (see :attr:`RunnerConfig.speed_feedforward`)."""
@@ -510,6 +500,7 @@ class EgmRunner:
         onset: float | None,
         completion: float | None,
         end: float,
+        error: InferenceFailed | None = None,
     ) -> RunnerResult:
         cfg, scenario = self.config, self.scenario
         stats = self.session.stats
@@ -530,6 +521,9 @@ class EgmRunner:
             "strategy": cfg.strategy,
             "inference_latency_ms": cfg.inference_latency_s * 1000.0,
             "speed_feedforward": cfg.speed_feedforward,
+            "inference_worker": cfg.inference_worker,
+            "worker_startup_s": self.worker_startup_s,
+            "error": None if error is None else str(error),
             "inferences": runtime.inferences,
             "robotware": int(self.session.robotware),
             "egm_stats": asdict(stats),
@@ -538,11 +532,22 @@ class EgmRunner:
             "safety_counts": dict(self.safety.counts),
             "faults": [list(f) for f in self.faults],
         }
-        return RunnerResult(self.trace.to_frame(), metadata)
+        return RunnerResult(self.trace.to_frame(), metadata, error)
 
 
 def _nan(value: float | None) -> float:
     return math.nan if value is None else value
+
+
+class _RemotePolicy:
+    """The runtime's policy when the worker runs the real one: never asked to predict."""
+
+    obs_horizon = 1
+    pred_horizon = 1
+    dt = 1.0
+
+    def predict(self, history: Any) -> Any:
+        raise AssertionError("the EGM runner's worker runs the policy, not its runtime")
 
 
 class _PoseOf:

@@ -8,6 +8,8 @@ session, and returns what to send and why:
   robot stopped when motion is allowed again;
 - **force limit**: ``|F|`` of ``measuredForce`` above ``force_limit_n`` latches a fault: stop
   (hold the fed-back pose) for the rest of the run;
+- **latched faults** (:meth:`SafetyFilter.latch`, e.g. the runner's inference worker
+  failed): hold the fed-back pose for the rest of the run, with the fault's reason;
 - **NaN guard**: a non-finite target holds the last command;
 - **workspace box**: the target is clipped into it;
 - **speed and step limits**: the step from the last command is at most ``max_step_m`` and
@@ -75,12 +77,19 @@ class SafetyFilter:
         self._last: Vec3 | None = None
         self._last_t: float | None = None
         self._resync = True
+        self._latched: str | None = None
         self.counts: dict[str, int] = {}
         """How often each reason applied."""
 
     def resync(self) -> None:
         """The next command holds the fed-back pose (after a silence, at a session start)."""
         self._resync = True
+
+    def latch(self, reason: str) -> None:
+        """Hold the fed-back pose for the rest of the run, reported as *reason* (the first
+        latched reason stays)."""
+        if self._latched is None:
+            self._latched = reason
 
     def _count(self, reason: str) -> None:
         self.counts[reason] = self.counts.get(reason, 0) + 1
@@ -103,6 +112,8 @@ class SafetyFilter:
             reason = "motion-not-allowed"
         elif self.force_fault is not None:
             reason = "force-limit"
+        elif self._latched is not None:
+            reason = self._latched
         elif self._resync:
             reason = "resync"
         if reason is not None:
