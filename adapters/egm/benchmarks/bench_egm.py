@@ -2,8 +2,10 @@
 
 Runs ``latsim-egm virtual-controller`` in a subprocess (the controller is another machine on
 a real cell) and the runner in this process at real time, LAE with the path policy inferring
-back to back in its worker thread, which burns ``--policy-work-ms`` of numpy work per
-inference (a stand-in for the k-NN's BLAS). For each sample rate it prints the p50 / p99 / max
+back to back in its worker (``--inference-worker``: a child process by default, as
+``latsim-egm run``), which burns ``--policy-work-ms`` of numpy work per inference (a
+stand-in for the k-NN's BLAS). The worker is started, and its start-up timed, before the
+controller sends. For each sample rate it prints the p50 / p99 / max
 of the runner's datagram-to-reply time (``reply.service_s``: from just after ``recvfrom`` of
 the newest EgmRobot to just after ``sendto``), and the missed cycles: EgmRobot the runner did
 not answer (superseded in a drain) plus controller samples that found no reply.
@@ -43,6 +45,7 @@ from latsim.sim.path_policy import PathPolicy
 from latsim.sim.scenario import load
 
 from latsim_egm.codec import RobotWare
+from latsim_egm.inference import WORKER_KINDS, WorkerKind
 from latsim_egm.runner import EgmRunner, RunnerConfig
 from latsim_egm.session import EgmSession
 from latsim_egm.transport import EgmServer
@@ -76,7 +79,10 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def bench(rate_ms: float, duration_s: float, work_ms: float, scenario_path: Path) -> str:
+def bench(
+    rate_ms: float, duration_s: float, work_ms: float, scenario_path: Path, worker: WorkerKind
+) -> tuple[str, float]:
+    """One table row, and the worker's start-up (s)."""
     scenario = load(scenario_path)
     port = free_port()
     clock = WallClock()
@@ -85,8 +91,11 @@ def bench(rate_ms: float, duration_s: float, work_ms: float, scenario_path: Path
         PathPolicy.insertion(scenario.task, 0.02, start=tuple(scenario.setup.start_tcp_m)),
         work_ms / 1000.0,
     )
-    config = RunnerConfig("lae", duration_s=duration_s, stop_when_seated=False)
+    config = RunnerConfig(
+        "lae", duration_s=duration_s, stop_when_seated=False, inference_worker=worker
+    )
     runner = EgmRunner(server, scenario, policy, config, clock)
+    startup = runner.prepare()
     controller = subprocess.Popen(
         [
             sys.executable, "-m", "latsim_egm", "virtual-controller",
@@ -107,6 +116,7 @@ def bench(rate_ms: float, duration_s: float, work_ms: float, scenario_path: Path
         out, _ = controller.communicate(timeout=30.0)
     finally:
         controller.kill()
+        runner.close()
         server.close()
     table = result.table
     service = table[table["stream"] == "reply"]["service_s"].to_numpy(dtype=float) * 1e3
@@ -116,7 +126,8 @@ def bench(rate_ms: float, duration_s: float, work_ms: float, scenario_path: Path
     p50, p99, worst = np.nanpercentile(service, [50, 99, 100])
     return (
         f"| {rate_ms:g} ms | {duration_s:g} s | {len(service)} | {p50:.3f} | {p99:.3f} | "
-        f"{worst:.3f} | {meta['superseded']} | {without} | {meta['inferences']} |"
+        f"{worst:.3f} | {meta['superseded']} | {without} | {meta['inferences']} |",
+        startup,
     )
 
 
@@ -152,6 +163,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--duration-s", type=float, default=60.0)
     parser.add_argument("--rates-ms", type=float, nargs="+", default=[4.0, 12.0])
     parser.add_argument("--policy-work-ms", type=float, default=20.0)
+    parser.add_argument(
+        "--inference-worker",
+        choices=list(WORKER_KINDS),
+        default=WORKER_KINDS[0],
+        help="where the policy runs (default process, as `latsim-egm run`)",
+    )
     parser.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "paper.toml")
     parser.add_argument("--no-report", action="store_true", help="do not touch the report")
     parser.add_argument("--skip-reply", action="store_true", help="no reply-path section")
@@ -170,11 +187,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             "samples without reply | inferences |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
+        worker = args.inference_worker
+        print(f"inference worker: {worker}")
         print("\n".join(lines))
+        startups: list[float] = []
         for rate in args.rates_ms:
-            row = bench(rate, args.duration_s, args.policy_work_ms, args.scenario)
+            row, startup = bench(rate, args.duration_s, args.policy_work_ms, args.scenario, worker)
+            startups.append(startup)
             print(row, flush=True)
             lines.append(row)
+        started = ", ".join(f"{s:.2f}" for s in startups)
+        print(f"worker start-up (s, per row): {started}")
         if not args.no_report:
             write_section(
                 "egm",
@@ -183,7 +206,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"Machine: {machine()}; {load}  \n"
                 "Runner (LAE, path policy plus "
                 f"{args.policy_work_ms:g} ms of numpy work per inference, back to back in its "
-                "worker thread) in this process at real time; the virtual controller in a "
+                f"**{worker} worker** (`--inference-worker {worker}`; start-up {started} s, "
+                "not in the run)) in this process at real time; the virtual controller in a "
                 "subprocess on loopback. Times: just after `recvfrom` of the newest EgmRobot "
                 "to just after `sendto` of its reply. Missed cycles: EgmRobot superseded in "
                 "a drain (not answered) and controller samples that found no reply.  \n"

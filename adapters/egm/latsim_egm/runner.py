@@ -255,6 +255,14 @@ class EgmRunner:
         assert self.worker_startup_s is not None
         return self.worker_startup_s
 
+    @property
+    def worker_pid(self) -> int | None:
+        """The inference process's id while it runs (``None``: a thread worker, or none
+        running)."""
+        worker = self._worker
+        pid = getattr(worker, "pid", None) if worker is not None else None
+        return pid if isinstance(pid, int) else None
+
     def close(self) -> None:
         """Stop the inference worker (:meth:`run` does it when it returns or raises)."""
         worker, self._worker = self._worker, None

@@ -89,6 +89,7 @@ def run_virtual(
         **config,
     )
     runner = EgmRunner(server, scenario, policy, runner_config, clock)
+    runner.prepare()  # the inference process's start-up before the controller's first sample
     thread = threading.Thread(target=controller.run, args=(duration_s + 1.0,), daemon=True)
     started = time.monotonic()
     thread.start()
