@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import pickle
 import queue
 import signal
 import socket
@@ -275,39 +276,58 @@ class ProcessWorker:
 
     def start(self) -> float:
         started = time.perf_counter()
+        # the policy goes over our pipe once the child is up, not in the spawn payload:
+        # multiprocessing writes that payload while still holding the read end, so a child
+        # that dies before reading a large one (a policy's arrays) would hang the runner
+        try:
+            payload = pickle.dumps(self._source, protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception as exc:
+            raise InferenceFailed(
+                f"could not send the policy {describe(self._source)} to the inference process "
+                f"({type(exc).__name__}: {exc}); a policy object must be picklable and its "
+                f"class importable, or pass --inference-worker thread"
+            ) from exc
         parent, child = self._context.Pipe(duplex=True)
         process = self._context.Process(
             target=_child_main,
-            args=(child, self._source, self._clock, self._extra, self._nice),
+            args=(child, self._clock, self._extra, self._nice),
             name="latsim-egm-inference",
             daemon=True,
         )
         try:
             with _sigint_ignored():  # inherited through exec: Ctrl-C is the runner's
                 process.start()
-        except Exception as exc:  # pickling the policy, or the OS refusing a process
+        except Exception as exc:  # the OS refusing a process
             parent.close()
             child.close()
             raise InferenceFailed(
-                f"could not start the inference process for {describe(self._source)} "
-                f"({type(exc).__name__}: {exc}); a policy object must be picklable and its "
-                f"class importable, or pass --inference-worker thread"
+                f"could not start the inference process ({type(exc).__name__}: {exc})"
             ) from exc
         child.close()  # ours closed, the pipe reports EOF when the child dies
         self._conn, self._process = parent, process
+        try:
+            self._expect("hello", "start")
+            with contextlib.suppress(OSError):  # it died: the next message says how
+                parent.send_bytes(payload)
+            self._expect("ready", f"load {describe(self._source)}")
+        except InferenceFailed:
+            self.close()
+            raise
+        return time.perf_counter() - started
+
+    def _expect(self, kind: str, doing: str) -> None:
+        """Wait (bounded) for the child's *kind* message; else raise why it did not come."""
+        assert self._conn is not None
         deadline = time.monotonic() + START_TIMEOUT_S
-        while not parent.poll(0.05):
+        while not self._conn.poll(0.05):
             if time.monotonic() > deadline:
-                self.close()
                 raise InferenceFailed(
-                    f"the inference process did not load {describe(self._source)} within "
+                    f"the inference process (pid {self.pid}) did not {doing} within "
                     f"{START_TIMEOUT_S:g} s"
                 )
         message = self._receive()
-        if message[0] != "ready":
-            self.close()
+        if message[0] != kind:
             raise self._failure(message)
-        return time.perf_counter() - started
 
     def submit(self, request: InferenceRequest) -> None:
         if self._conn is None or self._failed is not None:
@@ -417,24 +437,23 @@ class _NoStop:
         return False
 
 
-def _child_main(
-    conn: Connection, source: PolicySource, clock: Clock, extra_s: float, nice: int
-) -> None:
-    """The inference process: load the policy, then observations in, chunks out."""
+def _child_main(conn: Connection, clock: Clock, extra_s: float, nice: int) -> None:
+    """The inference process: receive and load the policy, then observations in, chunks out."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if nice:
         with contextlib.suppress(OSError):
             os.nice(nice)
+    where = "the policy"
     try:
+        conn.send(("hello",))
+        source: PolicySource = pickle.loads(conn.recv_bytes())
+        where = f"the policy {describe(source)}"
         policy = load_policy(source)
     except BaseException as exc:  # the runner raises it
         message = (
             str(exc)
             if isinstance(exc, InferenceFailed)
-            else (
-                f"the policy {describe(source)} failed to load in the inference process: "
-                f"{type(exc).__name__}: {exc}"
-            )
+            else f"{where} failed to load in the inference process: {type(exc).__name__}: {exc}"
         )
         with contextlib.suppress(OSError):
             conn.send(("error", message))
@@ -457,8 +476,7 @@ def _child_main(
                 conn.send(
                     (
                         "error",
-                        f"the policy {describe(source)} raised in the inference process: "
-                        f"{type(exc).__name__}: {exc}",
+                        f"{where} raised in the inference process: {type(exc).__name__}: {exc}",
                     )
                 )
             return

@@ -109,6 +109,24 @@ def test_a_policy_that_cannot_reach_the_child_is_a_clear_error() -> None:
     worker.close()
 
 
+def _exit(code: int, _blob: bytes) -> None:
+    os._exit(code)
+
+
+class DiesOnArrival:
+    """Kills the inference process that unpickles it (after 1 MB of payload)."""
+
+    def __reduce__(self) -> tuple[object, tuple[int, bytes]]:
+        return (_exit, (3, bytes(1 << 20)))
+
+
+def test_a_child_that_dies_while_starting_is_a_clear_error_not_a_hang() -> None:
+    worker = ProcessWorker(DiesOnArrival(), WallClock())  # type: ignore[arg-type]
+    with pytest.raises(InferenceFailed, match=r"DiesOnArrival died \(exit code 3\)"):
+        worker.start()
+    assert worker.pid is None  # closed and reaped
+
+
 class Raising:
     """Fails at its first prediction."""
 
