@@ -80,7 +80,13 @@ def free_port() -> int:
 
 
 def bench(
-    rate_ms: float, duration_s: float, work_ms: float, scenario_path: Path, worker: WorkerKind
+    rate_ms: float,
+    duration_s: float,
+    work_ms: float,
+    scenario_path: Path,
+    worker: WorkerKind,
+    *,
+    gc_between_cycles: bool = True,
 ) -> tuple[str, float]:
     """One table row, and the worker's start-up (s)."""
     scenario = load(scenario_path)
@@ -92,7 +98,11 @@ def bench(
         work_ms / 1000.0,
     )
     config = RunnerConfig(
-        "lae", duration_s=duration_s, stop_when_seated=False, inference_worker=worker
+        "lae",
+        duration_s=duration_s,
+        stop_when_seated=False,
+        inference_worker=worker,
+        gc_between_cycles=gc_between_cycles,
     )
     runner = EgmRunner(server, scenario, policy, config, clock)
     startup = runner.prepare()
@@ -169,6 +179,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=WORKER_KINDS[0],
         help="where the policy runs (default process, as `latsim-egm run`)",
     )
+    parser.add_argument(
+        "--automatic-gc",
+        action="store_true",
+        help="leave Python's garbage collector automatic (default: between cycles, as the "
+        "runner does)",
+    )
     parser.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "paper.toml")
     parser.add_argument("--no-report", action="store_true", help="do not touch the report")
     parser.add_argument("--skip-reply", action="store_true", help="no reply-path section")
@@ -188,11 +204,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             "|---|---|---|---|---|---|---|---|---|",
         ]
         worker = args.inference_worker
-        print(f"inference worker: {worker}")
+        collector = "automatic" if args.automatic_gc else "between cycles"
+        print(f"inference worker: {worker}; garbage collector: {collector}")
         print("\n".join(lines))
         startups: list[float] = []
         for rate in args.rates_ms:
-            row, startup = bench(rate, args.duration_s, args.policy_work_ms, args.scenario, worker)
+            row, startup = bench(
+                rate,
+                args.duration_s,
+                args.policy_work_ms,
+                args.scenario,
+                worker,
+                gc_between_cycles=not args.automatic_gc,
+            )
             startups.append(startup)
             print(row, flush=True)
             lines.append(row)
@@ -207,7 +231,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "Runner (LAE, path policy plus "
                 f"{args.policy_work_ms:g} ms of numpy work per inference, back to back in its "
                 f"**{worker} worker** (`--inference-worker {worker}`; start-up {started} s, "
-                "not in the run)) in this process at real time; the virtual controller in a "
+                f"not in the run); garbage collector {collector}) in this process at real "
+                "time; the virtual controller in a "
                 "subprocess on loopback. Times: just after `recvfrom` of the newest EgmRobot "
                 "to just after `sendto` of its reply. Missed cycles: EgmRobot superseded in "
                 "a drain (not answered) and controller samples that found no reply.  \n"

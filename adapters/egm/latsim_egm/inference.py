@@ -487,11 +487,17 @@ def _child_main(conn: Connection, clock: Clock, extra_s: float, nice: int) -> No
 
 
 def make_worker(
-    kind: WorkerKind, source: PolicySource, clock: Clock, extra_latency_s: float = 0.0
+    kind: WorkerKind,
+    source: PolicySource,
+    clock: Clock,
+    extra_latency_s: float = 0.0,
+    *,
+    nice: int = CHILD_NICE,
 ) -> InferenceWorker:
-    """The worker for ``--inference-worker`` *kind*."""
+    """The worker for ``--inference-worker`` *kind* (*nice*: the process's, see
+    :class:`ProcessWorker`)."""
     if kind == "process":
-        return ProcessWorker(source, clock, extra_latency_s)
+        return ProcessWorker(source, clock, extra_latency_s, nice=nice)
     return ThreadWorker(source, clock, extra_latency_s)
 
 

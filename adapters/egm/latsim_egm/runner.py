@@ -37,6 +37,7 @@ simulation) plus ``reply`` (what was sent, the safety reason, the datagram-to-re
 
 from __future__ import annotations
 
+import gc
 import math
 import select
 import sys
@@ -60,6 +61,7 @@ from latsim.trace import TraceRecorder, write_trace
 from latsim_egm import __version__
 from latsim_egm.codec import MotorState
 from latsim_egm.inference import (
+    CHILD_NICE,
     InferenceFailed,
     InferenceWorker,
     PolicySource,
@@ -132,6 +134,10 @@ class RunnerConfig:
     :param limits: the safety limits.
     :param inference_worker: ``process`` (default: the policy in a child process) or
         ``thread`` (in this process; any policy object, no start-up cost).
+    :param inference_nice: the inference process's ``os.nice`` increment (0: same priority
+        as the EGM loop).
+    :param gc_between_cycles: keep Python's cyclic garbage collector off the reply path
+        (:class:`GcBetweenCycles`).
     :param speed_feedforward: send ``speedRef``: the slope of the executor's interpolation at
         the command's sample time (:meth:`~latsim.execution.ExecutorBase.interpolation_slope`),
         zero when the executor or the safety filter holds or alters the target, and for NAE
@@ -149,6 +155,8 @@ class RunnerConfig:
     limits: SafetyLimits = field(default_factory=SafetyLimits)
     speed_feedforward: bool = False
     inference_worker: WorkerKind = "process"
+    inference_nice: int = CHILD_NICE
+    gc_between_cycles: bool = True
 
 
 @dataclass(frozen=True, slots=True)
@@ -249,9 +257,12 @@ class EgmRunner:
                 self._policy,
                 self._wall,
                 self.config.inference_latency_s,
+                nice=self.config.inference_nice,
             )
             self.worker_startup_s = worker.start()
             self._worker = worker
+            if self.config.gc_between_cycles:
+                gc.collect()  # the start-up's garbage, before the controller sends
         assert self.worker_startup_s is not None
         return self.worker_startup_s
 
@@ -294,9 +305,11 @@ class EgmRunner:
             previous = sys.getswitchinterval()
             if worker.kind == "thread":
                 sys.setswitchinterval(SWITCH_INTERVAL_S)
+            collector = GcBetweenCycles(self.config.gc_between_cycles)
             try:
-                return self._loop(clock, runtime, worker)
+                return self._loop(clock, runtime, worker, collector)
             finally:
+                collector.stop()
                 sys.setswitchinterval(previous)
         finally:
             self.close()
@@ -305,7 +318,9 @@ class EgmRunner:
         self.faults.append((t, kind, active, detail))
         self.trace.add("fault", t, fault=kind, active=active, detail=detail)
 
-    def _loop(self, clock: Clock, runtime: Runtime, worker: InferenceWorker) -> RunnerResult:
+    def _loop(
+        self, clock: Clock, runtime: Runtime, worker: InferenceWorker, collector: GcBetweenCycles
+    ) -> RunnerResult:
         cfg, server, trace, session = self.config, self.server, self.trace, self.session
         dwell = self.scenario.setup.seat_dwell_s
         start_xyz: tuple[float, float, float] | None = None
@@ -449,6 +464,7 @@ class EgmRunner:
                 service_s=service_s,
                 speed_ref=math.nan if speed is None else math.hypot(*speed.linear),
             )
+            collector.after_reply()
             if pose is not None:
                 if start_xyz is None:
                     start_xyz = pose.position
@@ -547,6 +563,46 @@ def _nan(value: float | None) -> float:
     return math.nan if value is None else value
 
 
+class GcBetweenCycles:
+    """Python's cyclic garbage collector moved off the reply path, for one run.
+
+    Automatic collection runs wherever an allocation crosses the threshold, the reply path
+    included, and a full collection of a process that has imported pandas and pyarrow
+    takes tens of ms (one per ~10 s run was seen inside the loop at 4 ms). During the run
+    the collector is disabled and everything alive at the start is frozen
+    (:func:`gc.freeze`: never scanned again); after each reply, once as many allocations
+    as the automatic threshold have accumulated, the young generation is collected (every
+    tenth time the middle one too), the way automatic collection would, but between
+    cycles. The oldest generation is not collected during the run (what the loop keeps,
+    the trace's rows, is alive anyway). :meth:`stop` restores the collector.
+
+    :param active: ``False``: change nothing (the automatic collector runs).
+    """
+
+    def __init__(self, active: bool) -> None:
+        self._active = active
+        self._was_enabled = gc.isenabled()
+        self._threshold = max(1, gc.get_threshold()[0])
+        self._collections = 0
+        if active:
+            gc.freeze()
+            gc.disable()
+
+    def after_reply(self) -> None:
+        """Collect the young generation if it is due (call just after a reply)."""
+        if self._active and gc.get_count()[0] >= self._threshold:
+            self._collections += 1
+            gc.collect(1 if self._collections % 10 == 0 else 0)
+
+    def stop(self) -> None:
+        """The collector as it was before the run."""
+        if self._active:
+            self._active = False
+            gc.unfreeze()
+            if self._was_enabled:
+                gc.enable()
+
+
 class _RemotePolicy:
     """The runtime's policy when the worker runs the real one: never asked to predict."""
 
@@ -593,6 +649,7 @@ class _PoseOf:
 __all__ = [
     "EgmMeasurements",
     "EgmRunner",
+    "GcBetweenCycles",
     "InferenceWorker",
     "RunnerConfig",
     "RunnerResult",

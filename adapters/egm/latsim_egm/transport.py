@@ -60,8 +60,9 @@ class Poll:
     :param datagrams: datagrams read in this poll.
     :param superseded: new feedback messages of this batch older than ``feedback``.
     :param received_at: clock time of the first datagram (``None`` if none arrived).
-    :param read_perf: ``time.perf_counter()`` just after the newest feedback was read (0.0
-        if none): the start of the datagram-to-reply time.
+    :param read_perf: ``time.perf_counter()`` just after ``recvfrom`` returned the newest
+        feedback, before it was decoded (0.0 if none): the start of the datagram-to-reply
+        time.
     """
 
     feedback: Feedback | None
@@ -133,6 +134,7 @@ class EgmServer:
                 if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
                     continue
                 break
+            read = time.perf_counter()
             now = clock.now()
             if first is None:
                 first = now
@@ -142,7 +144,7 @@ class EgmServer:
                 if newest is not None:
                     superseded += 1
                 newest, sender = event, (str(addr[0]), int(addr[1]))
-                read_perf = time.perf_counter()
+                read_perf = read  # before decoding: the decode is part of the service time
         self.superseded += superseded
         return Poll(newest, sender, count, superseded, first, read_perf)
 

@@ -9,6 +9,7 @@ as the contract tests.
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import threading
@@ -289,3 +290,37 @@ def test_the_thread_worker_still_serves(scenario: Scenario) -> None:
     assert meta["reason"] == "duration"
     assert meta["inferences"] > 3
     assert result.error is None
+
+
+def _young_collections() -> int:
+    return sum(s["collections"] for s in gc.get_stats()[:2])
+
+
+class GcState(EgmMeasurements):
+    """Records the garbage collector's state at every feedback (inside the EGM loop)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen: set[tuple[bool, bool]] = set()
+        self.young: list[int] = []
+
+    def push(
+        self, stream: str, t_capture: float, t_receive: float, value: tuple[float, ...]
+    ) -> None:
+        self.seen.add((gc.isenabled(), gc.get_freeze_count() > 0))
+        self.young.append(_young_collections())
+        super().push(stream, t_capture, t_receive, value)
+
+
+def test_the_garbage_collector_runs_between_cycles_and_is_restored(scenario: Scenario) -> None:
+    assert gc.isenabled()
+    state = GcState()
+    _, result = _run(scenario, _path_policy(scenario), duration_s=3.0, measurements=state)
+    assert isinstance(result, RunnerResult), result
+    # in the loop: automatic collection off, the start-up's objects frozen ...
+    assert state.seen == {(False, True)}
+    # ... and the young generations still collected, between cycles
+    assert state.young[-1] > state.young[0]
+    # afterwards the collector is as it was
+    assert gc.isenabled()
+    assert gc.get_freeze_count() == 0
