@@ -303,12 +303,14 @@ class GcState(EgmMeasurements):
         super().__init__()
         self.seen: set[tuple[bool, bool]] = set()
         self.young: list[int] = []
+        self.kept: list[object] = []
 
     def push(
         self, stream: str, t_capture: float, t_receive: float, value: tuple[float, ...]
     ) -> None:
         self.seen.add((gc.isenabled(), gc.get_freeze_count() > 0))
         self.young.append(_young_collections())
+        self.kept.append([[] for _ in range(50)])  # allocations that make collections due
         super().push(stream, t_capture, t_receive, value)
 
 
