@@ -45,7 +45,7 @@ from latsim.sim.path_policy import PathPolicy
 from latsim.sim.scenario import load
 
 from latsim_egm.codec import RobotWare
-from latsim_egm.inference import WORKER_KINDS, WorkerKind
+from latsim_egm.inference import CHILD_NICE, WORKER_KINDS, WorkerKind
 from latsim_egm.runner import EgmRunner, RunnerConfig
 from latsim_egm.session import EgmSession
 from latsim_egm.transport import EgmServer
@@ -87,6 +87,7 @@ def bench(
     worker: WorkerKind,
     *,
     gc_between_cycles: bool = True,
+    nice: int = CHILD_NICE,
 ) -> tuple[str, float]:
     """One table row, and the worker's start-up (s)."""
     scenario = load(scenario_path)
@@ -103,6 +104,7 @@ def bench(
         stop_when_seated=False,
         inference_worker=worker,
         gc_between_cycles=gc_between_cycles,
+        inference_nice=nice,
     )
     runner = EgmRunner(server, scenario, policy, config, clock)
     startup = runner.prepare()
@@ -180,6 +182,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="where the policy runs (default process, as `latsim-egm run`)",
     )
     parser.add_argument(
+        "--inference-nice",
+        type=int,
+        default=CHILD_NICE,
+        help=f"os.nice of the inference process (default {CHILD_NICE}, as `latsim-egm run`)",
+    )
+    parser.add_argument(
         "--automatic-gc",
         action="store_true",
         help="leave Python's garbage collector automatic (default: between cycles, as the "
@@ -205,6 +213,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         ]
         worker = args.inference_worker
         collector = "automatic" if args.automatic_gc else "between cycles"
+        if worker == "process":
+            worker += f", nice {args.inference_nice}"
         print(f"inference worker: {worker}; garbage collector: {collector}")
         print("\n".join(lines))
         startups: list[float] = []
@@ -216,6 +226,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 args.scenario,
                 worker,
                 gc_between_cycles=not args.automatic_gc,
+                nice=args.inference_nice,
             )
             startups.append(startup)
             print(row, flush=True)
@@ -230,7 +241,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"Machine: {machine()}; {load}  \n"
                 "Runner (LAE, path policy plus "
                 f"{args.policy_work_ms:g} ms of numpy work per inference, back to back in its "
-                f"**{worker} worker** (`--inference-worker {worker}`; start-up {started} s, "
+                f"**{worker} worker** (`--inference-worker {args.inference_worker}`; start-up "
+                f"{started} s, "
                 f"not in the run); garbage collector {collector}) in this process at real "
                 "time; the virtual controller in a "
                 "subprocess on loopback. Times: just after `recvfrom` of the newest EgmRobot "

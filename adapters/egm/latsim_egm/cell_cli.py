@@ -129,6 +129,7 @@ def run(args: argparse.Namespace, policy_for: Any) -> int:
         watchdog_s=args.watchdog_ms / 1000.0,
         limits=_limits(args, cell),
         inference_worker=args.inference_worker,
+        inference_nice=args.inference_nice,
     )
     clock = _clock(cell, args.time_scale)
     with EgmServer(EgmSession(cell.robotware), listen, clock) as server:

@@ -113,7 +113,7 @@ def _add_scenario(parser: argparse.ArgumentParser) -> None:
 def _add_run(commands: argparse._SubParsersAction[_Parser]) -> None:
     from latsim.execution import STRATEGIES
 
-    from latsim_egm.inference import WORKER_KINDS
+    from latsim_egm.inference import CHILD_NICE, WORKER_KINDS
 
     run = commands.add_parser(
         "run",
@@ -148,6 +148,15 @@ def _add_run(commands: argparse._SubParsersAction[_Parser]) -> None:
         help="where the policy runs: 'process' (default: a child process, loaded there from "
         "POLICY_DIR, so its Python never holds the reply path's GIL) or 'thread' (in the "
         "runner's process)",
+    )
+    run.add_argument(
+        "--inference-nice",
+        type=int,
+        choices=range(20),
+        default=CHILD_NICE,
+        metavar="N",
+        help=f"os.nice increment of the inference process, 0..19 (default {CHILD_NICE}: the "
+        "reply path wins a contended core; 0 if other load slows inference too much)",
     )
     run.add_argument("--out", required=True, metavar="TRACE.parquet")
     run.add_argument(
@@ -488,6 +497,7 @@ def _run(args: argparse.Namespace) -> int:
         limits=limits,
         speed_feedforward=args.speed_feedforward,
         inference_worker=args.inference_worker,
+        inference_nice=args.inference_nice,
     )
     clock = WallClock()
     with EgmServer(EgmSession(RobotWare.parse(args.robotware)), listen, clock) as server:
