@@ -34,13 +34,17 @@ import time
 from collections import deque
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 from latsim.chunk import ActionChunk
 from latsim.clock import Clock
 from latsim.errors import LatsimError
 from latsim.policy import Observation, Policy
-from latsim.runtime import InferenceRequest, InferenceResult
+
+if TYPE_CHECKING:
+    # not at run time: the inference process imports this module, and latsim.runtime
+    # pulls in the execution layer and pandas, which only the runner needs
+    from latsim.runtime import InferenceRequest, InferenceResult
 
 WorkerKind = Literal["process", "thread"]
 WORKER_KINDS: tuple[WorkerKind, ...] = ("process", "thread")
@@ -162,6 +166,9 @@ class ThreadWorker:
     kind: WorkerKind = "thread"
 
     def __init__(self, source: PolicySource, clock: Clock, extra_latency_s: float = 0.0) -> None:
+        from latsim.runtime import InferenceResult
+
+        self._result = InferenceResult
         self._source = source
         self._clock = clock
         self._extra = extra_latency_s
@@ -200,7 +207,7 @@ class ThreadWorker:
                 self._error = exc
                 self._wake()
                 return
-            self._results.put((request, InferenceResult(chunk, compute_s)))
+            self._results.put((request, self._result(chunk, compute_s)))
             self._wake()
 
     def fileno(self) -> int:
@@ -259,6 +266,9 @@ class ProcessWorker:
         nice: int = CHILD_NICE,
         start_method: Literal["spawn", "forkserver"] = "spawn",
     ) -> None:
+        from latsim.runtime import InferenceResult
+
+        self._result = InferenceResult
         self._source = source
         self._clock = clock
         self._extra = extra_latency_s
@@ -356,7 +366,7 @@ class ProcessWorker:
             _, t_obs, dt, anchor, actions, compute_s = message
             request = self._pending.popleft()
             chunk = ActionChunk(t_obs, dt, anchor, actions)
-            taken.append((request, InferenceResult(chunk, compute_s)))
+            taken.append((request, self._result(chunk, compute_s)))
         return taken
 
     def _receive(self) -> tuple[Any, ...]:
