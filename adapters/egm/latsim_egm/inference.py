@@ -57,9 +57,9 @@ the scheduler then gives the EGM loop the core when both are runnable."""
 START_TIMEOUT_S = 120.0
 """Longest wait (wall s) for the child to import latsim and load the policy."""
 
-STOP_TIMEOUT_S = 5.0
-"""Longest wait (wall s) for the child to finish its inference and exit when stopped,
-before it is terminated (then killed)."""
+STOP_TIMEOUT_S = 1.0
+"""Longest wait (wall s) for the worker to finish its inference and exit when stopped; a
+child still busy then is terminated (then killed): it holds no state worth waiting for."""
 
 
 class InferenceFailed(LatsimError):

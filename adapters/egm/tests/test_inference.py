@@ -226,13 +226,18 @@ def test_a_killed_inference_process_faults_the_run_which_holds_and_leaves_no_orp
     assert not _alive(pids[0])
 
 
-def test_a_policy_that_raises_in_the_child_faults_with_its_message(scenario: Scenario) -> None:
-    _, result = _run(scenario, Raising(), duration_s=3.0)
+@pytest.mark.parametrize("worker", ["process", "thread"])
+def test_a_policy_that_raises_faults_the_run_with_its_message(
+    scenario: Scenario, worker: WorkerKind
+) -> None:
+    _, result = _run(scenario, Raising(), duration_s=3.0, worker=worker)
     assert isinstance(result, RunnerResult), result
     assert result.metadata["reason"] == "inference-failed"
     message = str(result.error)
-    assert "Raising raised in the inference process" in message
+    assert f"raised in the inference {worker}" in message
     assert "ValueError: the k-NN index is corrupt" in message
+    replies = result.table[result.table["stream"] == "reply"]
+    assert (replies["safety"] == "inference-failed").any()
 
 
 class InterruptAfter(EgmMeasurements):
