@@ -76,7 +76,11 @@ def child_compile(args: argparse.Namespace) -> dict[str, Any]:
     import numba  # noqa: F401
 
     out: dict[str, Any] = {"import_s": time.perf_counter() - t0, "kernels": {}}
-    for name, module in (("contact", "latsim.plant.contact"), ("HOG", "latsim.sensing.hog")):
+    for name, module in (
+        ("contact", "latsim.plant.contact"),
+        ("F/T", "latsim.plant.ft_sensor"),
+        ("HOG", "latsim.sensing.hog"),
+    ):
         compile_kernels = getattr(importlib.import_module(module), "compile_kernels", None)
         t1 = time.perf_counter()
         if compile_kernels is not None:

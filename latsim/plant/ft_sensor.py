@@ -46,11 +46,11 @@ from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
-import numpy.typing as npt
 
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError, DataError, LatsimError, TimeWentBackwards
 from latsim.geometry.gravity import DEFAULT_GRAVITY
+from latsim.plant import _ft_kernel
 
 Vector6 = tuple[float, float, float, float, float, float]
 """Six numbers ordered ``(Fx, Fy, Fz, Tx, Ty, Tz)`` (N, N·m)."""
@@ -263,11 +263,11 @@ class FTSensorModel:
     __slots__ = (
         "_a_period",
         "_bias",
+        "_bias_kernel",
         "_block",
         "_block_used",
         "_com",
         "_drift",
-        "_drift_frac",
         "_first_output_tick",
         "_fs",
         "_knot_t",
@@ -276,14 +276,17 @@ class FTSensorModel:
         "_last_tick",
         "_limit",
         "_mass",
-        "_noise_row",
+        "_noise_std",
         "_params",
-        "_period_rows",
+        "_pending_ticks",
         "_processed_tick",
+        "_raw",
+        "_resolution",
         "_rng",
-        "_rows",
         "_samples",
+        "_saturated",
         "_spo",
+        "_step_scale",
         "_weights",
         "_y",
     )
@@ -297,31 +300,24 @@ class FTSensorModel:
         self._rng = rng
         self._fs = params.internal_rate_hz
         spo = self._spo = params.samples_per_output
+        self._pending_ticks = self.MAX_PENDING_PERIODS * spo
         a = params.filter_coefficient
         # Weight of internal sample i (0-based) of an m-sample block in the block's final
         # filter output: (1 - a) a^(m-1-i). The last m entries of this array serve any m.
         self._weights = (1.0 - a) * a ** np.arange(spo - 1, -1, -1, dtype=np.float64)
         self._a_period = a**spo
         self._limit = np.array(params.range_limit)
-        # The noise std of the 6 axes repeated for the samples of a period, (6 spo,).
-        self._noise_row = np.tile(np.array(params.noise_std), spo)
-        self._drift_frac = np.arange(1, spo + 1, dtype=np.float64)[:, None] / spo
-        self._bias: FloatArray = np.asarray(
-            rng.standard_normal(6) * np.array(params.bias_std), dtype=np.float64
-        )
+        self._resolution = np.array(params.resolution)
+        self._noise_std = np.array(params.noise_std)
+        self._step_scale = np.array(params.drift_std_per_sqrt_s) * math.sqrt(spo / self._fs)
+        bias = np.asarray(rng.standard_normal(6) * np.array(params.bias_std), dtype=np.float64)
+        self._bias_kernel = bias.copy()
+        self._bias: FloatArray = bias
         self._bias.setflags(write=False)
-        # Per-axis constants repeated over the rows of a block, and scratch space: ufuncs
-        # on equal shapes are cheaper than broadcasting, and n rows are the view [:n].
-        rows = self.BLOCK_PERIODS * spo
-        self._rows = _Rows(
-            bias=np.tile(self._bias, (rows, 1)),
-            resolution=np.tile(np.array(params.resolution), (rows, 1)),
-            limit=np.tile(self._limit, (rows, 1)),
-            negative_limit=np.tile(-self._limit, (rows, 1)),
-            magnitude=np.empty((rows, 6)),
-            over=np.empty((rows, 6), dtype=np.bool_),
-        )
-        self._period_rows = self._rows.head(spo)
+        # Scratch for the conditioned samples of up to a block (an emit never spans two) and
+        # the saturation flags of its periods: the kernel writes into the first rows.
+        self._raw = np.empty((self.BLOCK_PERIODS * spo, 6))
+        self._saturated = np.zeros(self.BLOCK_PERIODS, dtype=np.bool_)
         self._block = _Block.empty()
         self._block_used = 0
         self._mass = params.payload_mass_kg
@@ -442,7 +438,52 @@ class FTSensorModel:
         self._knot_w.extend(load)
         if len(self._knot_t) == 1:
             self._start(tick, load)
-        elif tick - self._processed_tick >= self.MAX_PENDING_PERIODS * self._spo:
+        elif tick - self._processed_tick >= self._pending_ticks:
+            self._process_until(tick)
+        return load
+
+    def update_trusted(
+        self,
+        t: float,
+        contact_wrench_sensor: Vector6,
+        R_rows: tuple[tuple[float, float, float], ...],
+        accel_world: tuple[float, float, float],
+    ) -> list[float]:
+        """:meth:`update` for a caller that has validated its arguments: the plant, once per
+        controller cycle. The same load, samples and errors, without the conversions.
+
+        The caller guarantees that *t* is a finite float not before the previous update,
+        the wrench six floats, *R_rows* three rows of three floats and the acceleration
+        three floats. A load that is not finite (a non-finite input) is handed to
+        :meth:`update`, which raises what it raises for it.
+        """
+        c0, c1, c2, c3, c4, c5 = contact_wrench_sensor
+        ax, ay, az = accel_world
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_rows
+        m = self._mass
+        gx, gy, gz = -ax, -ay, -self._params.gravity_m_s2 - az
+        fx = m * (r00 * gx + r10 * gy + r20 * gz)
+        fy = m * (r01 * gx + r11 * gy + r21 * gz)
+        fz = m * (r02 * gx + r12 * gy + r22 * gz)
+        cx, cy, cz = self._com
+        load = [
+            c0 + fx,
+            c1 + fy,
+            c2 + fz,
+            c3 + cy * fz - cz * fy,
+            c4 + cz * fx - cx * fz,
+            c5 + cx * fy - cy * fx,
+        ]
+        if not math.isfinite(c0 + c1 + c2 + c3 + c4 + c5 + fx + fy + fz):
+            return self.update(t, contact_wrench_sensor, R_rows, accel_world)
+        tick = math.floor(t * self._fs + _TICK_TOLERANCE)
+        self._last_t = t
+        self._last_tick = tick
+        self._knot_t.append(t)
+        self._knot_w.extend(load)
+        if len(self._knot_t) == 1:
+            self._start(tick, load)
+        elif tick - self._processed_tick >= self._pending_ticks:
             self._process_until(tick)
         return load
 
@@ -508,14 +549,14 @@ class FTSensorModel:
             if tick < start - start % spo + spo:
                 return
             m = spo - start % spo
-            self._emit(start, 1, m, self._draw(start, 1, m), 0)
+            self._emit(start, 1, m, self._draw(1, m), 0)
             start = self._processed_tick
         periods = (tick - start) // spo
         while periods > 0:
             block = self._block
             used = self._block_used
             if used == block.periods:
-                block = self._block = self._draw(start, self.BLOCK_PERIODS, spo)
+                block = self._block = self._draw(self.BLOCK_PERIODS, spo)
                 used = 0
             k = min(periods, block.periods - used)
             self._block_used = used + k
@@ -523,66 +564,51 @@ class FTSensorModel:
             start += k * spo
             periods -= k
 
-    def _draw(self, start: int, periods: int, m: int) -> _Block:
-        """Noise and drift of the *periods* blocks of *m* samples after tick *start*.
+    def _draw(self, periods: int, m: int) -> _Block:
+        """Noise and drift of *periods* blocks of *m* samples (the next ones to process).
 
         Per period: 6*m noise numbers, then 6 drift steps (drift is linear within it).
         """
-        fs = self._fs
         z = self._rng.standard_normal((periods, 6 * m + 6))
-        steps = z[:, 6 * m :] * (np.array(self._params.drift_std_per_sqrt_s) * math.sqrt(m / fs))
-        # The drift at the end of each period, accumulated one period after the other.
-        increments = steps.copy()
-        increments[0] += self._drift
-        ends = np.cumsum(increments, axis=0)
-        frac = (
-            self._drift_frac
+        scale = (
+            self._step_scale
             if m == self._spo
-            else np.arange(1, m + 1, dtype=np.float64)[:, None] / m
+            else np.array(self._params.drift_std_per_sqrt_s) * math.sqrt(m / self._fs)
         )
-        # Drift at sample j of period p: start + frac_j * step, computed as (j, p * axis) so
-        # that the inner loops run over all periods' axes, then laid out (p, j, axis).
-        drift = frac * steps.reshape(1, periods * 6)
-        drift += (ends - steps).reshape(1, periods * 6)
-        drift = np.ascontiguousarray(drift.reshape(m, periods, 6).transpose(1, 0, 2))
-        noise = z[:, : 6 * m] * self._noise_row[: 6 * m]
-        self._drift = ends[-1]
         n = periods * m
-        times = np.arange(start + 1, start + n + 1, dtype=np.float64)
-        times /= fs
-        return _Block(periods, times, noise.reshape(n, 6), drift.reshape(n, 6))
+        noise = np.empty((n, 6))
+        drift = np.empty((n, 6))
+        _ft_kernel.draw(z, m, scale, self._drift, self._noise_std, noise, drift)
+        return _Block(periods, noise, drift)
 
     def _emit(self, start: int, periods: int, m: int, block: _Block, offset: int) -> None:
         """Run *periods* blocks of *m* internal samples after tick *start*, emit outputs.
 
-        :param block: noise, drift and times of these ``periods * m`` internal samples,
-            from its row *offset* on.
+        :param block: noise and drift of these ``periods * m`` internal samples, from its
+            row *offset* on.
         """
         fs = self._fs
-        n = periods * m
-        end = offset + n
-        rows = self._period_rows if n == self._spo else self._rows.head(n)
-        raw = self._interpolate(start, block.times[offset:end])
-        # Outputs passed positionally: on arrays this small a call costs its overhead.
-        add = np.add
-        add(raw, rows.bias, raw)
-        add(raw, block.drift[offset:end], raw)
-        add(raw, block.noise[offset:end], raw)
-        np.divide(raw, rows.resolution, raw)
-        np.rint(raw, raw)
-        np.multiply(raw, rows.resolution, raw)
-        over = np.greater(np.abs(raw, rows.magnitude), rows.limit, rows.over)
-        if np.count_nonzero(over):
-            if periods == 1:
-                saturated = [True]
-            else:
-                per_period = np.count_nonzero(over.reshape(periods, m * 6), axis=1)
-                saturated = [bool(v) for v in per_period]
-            np.minimum(raw, rows.limit, out=raw)
-            np.maximum(raw, rows.negative_limit, out=raw)
-        else:
-            saturated = [False] * periods
+        raw = self._raw[: periods * m]
+        clipped = _ft_kernel.condition(
+            np.array(self._knot_t),
+            np.array(self._knot_w),
+            start,
+            periods,
+            m,
+            fs,
+            block.noise,
+            block.drift,
+            offset,
+            self._bias_kernel,
+            self._resolution,
+            self._limit,
+            raw,
+            self._saturated,
+        )
+        saturated = self._saturated[:periods].tolist() if clipped else [False] * periods
         weights = self._weights if m == self._spo else self._weights[self._spo - m :]
+        # numpy's matmul (BLAS) is the filter's weighted sum the samples were computed with
+        # before the kernels; a loop would sum in another order (module doc of _ft_kernel)
         if periods == 1:
             contributions: list[list[float]] = [(weights @ raw).tolist()]
         else:
@@ -604,43 +630,18 @@ class FTSensorModel:
             del self._knot_t[:keep]
             del self._knot_w[: 6 * keep]
 
-    def _interpolate(self, start: int, times: FloatArray) -> FloatArray:
-        """The load ``(n, 6)`` at the *times* of ticks ``start + 1 .. start + n`` (new array)."""
-        knot_t = self._knot_t
-        n = len(times)
-        k = len(knot_t)
-        if k == 1:
-            return np.tile(np.array(self._knot_w, dtype=np.float64), (n, 1))
-        kt = np.array(knot_t, dtype=np.float64)
-        kt_next = kt[1:]
-        # side="left": a tick exactly at a repeated knot time takes the first value given
-        # for that time, later ticks interpolate from the last one (a step at that time).
-        # Searching kt[1:] gives the knot each tick's segment starts at.
-        i = kt_next.searchsorted(times)
-        # Ticks after the last knot use the last segment, with w clamped to 1; ticks at or
-        # before the first knot use the first one (the search gives 0 there).
-        clamped = (start + 1) / self._fs <= knot_t[0] or (start + n) / self._fs > knot_t[-1]
-        if clamped:
-            np.minimum(i, k - 2, out=i)
-        t0 = kt.take(i)
-        span = kt_next.take(i)
-        np.subtract(span, t0, span)
-        w = np.subtract(times, t0)
-        if clamped:
-            w /= np.where(span > 0.0, span, 1.0)
-            np.minimum(w, 1.0, out=w)
-            w[span <= 0.0] = 1.0
-        else:
-            # Here kt[i] < t <= kt[i + 1]: the span is > 0 and w <= 1 (rounding is
-            # monotonic), so the clamping above would change nothing.
-            np.divide(w, span, w)
-        kw = np.array(self._knot_w, dtype=np.float64).reshape(k, 6)
-        load = kw.take(i, axis=0)
-        step = kw[1:].take(i, axis=0)
-        np.subtract(step, load, step)
-        np.multiply(step, w[:, None], step)
-        np.add(load, step, load)
-        return load
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's on-disk cache) the F/T kernels now by running a tiny
+    model: a parent calls it before forking workers, which then inherit them instead of
+    each compiling them."""
+    model = FTSensorModel(
+        FTSensorParams(payload_mass_kg=1.0, payload_com_m=(0.0, 0.0, 0.0)),
+        np.random.default_rng(0),
+    )
+    for k in range(12):
+        model.update(0.01 + k * 0.004, (0.0,) * 6, ((1.0, 0.0, 0.0),) * 3, (0.0, 0.0, 0.0))
+    model.samples_after(-math.inf)
 
 
 def _checked_inputs(
@@ -661,37 +662,13 @@ def _checked_inputs(
 
 @dataclass(frozen=True, slots=True)
 class _Block:
-    """Internal samples drawn ahead for whole output *periods*: their times (s), white
-    noise and drift, ``(n, 6)``."""
+    """Internal samples drawn ahead for whole output *periods*: their white noise and
+    drift, ``(n, 6)``."""
 
     periods: int
-    times: FloatArray
     noise: FloatArray
     drift: FloatArray
 
     @staticmethod
     def empty() -> _Block:
-        return _Block(0, np.empty(0), np.empty((0, 6)), np.empty((0, 6)))
-
-
-@dataclass(frozen=True, slots=True)
-class _Rows:
-    """Per-axis constants repeated over ``n`` rows, and scratch arrays of that shape."""
-
-    bias: FloatArray
-    resolution: FloatArray
-    limit: FloatArray
-    negative_limit: FloatArray
-    magnitude: FloatArray
-    over: npt.NDArray[np.bool_]
-
-    def head(self, n: int) -> _Rows:
-        """The first *n* rows (views)."""
-        return _Rows(
-            self.bias[:n],
-            self.resolution[:n],
-            self.limit[:n],
-            self.negative_limit[:n],
-            self.magnitude[:n],
-            self.over[:n],
-        )
+        return _Block(0, np.empty((0, 6)), np.empty((0, 6)))

@@ -48,7 +48,7 @@ TOOL_ROTATION: FloatArray = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0
 TOOL_QUATERNION = (0.0, 1.0, 0.0, 0.0)
 """:data:`TOOL_ROTATION` as a scalar-first unit quaternion (180 degrees about x)."""
 
-_TOOL_ROWS: tuple[tuple[float, ...], ...] = tuple(tuple(row) for row in TOOL_ROTATION.tolist())
+_TOOL_ROWS: tuple[Vec3, Vec3, Vec3] = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
 """:data:`TOOL_ROTATION` as rows of floats: what the F/T model reads (no per-cycle tolist)."""
 
 
@@ -230,7 +230,7 @@ class Plant:
             # task frame -> sensor (tool) frame: R^T v with R = diag(1, -1, -1)
             wrench = (force[0], -force[1], -force[2], moment[0], -moment[1], -moment[2])
             accel = (inertial[0] / mass, inertial[1] / mass, inertial[2] / mass)
-            load = ft.update(t, wrench, _TOOL_ROWS, accel)
+            load = ft.update_trusted(t, wrench, _TOOL_ROWS, accel)
             if safety.enabled:
                 fx, fy, fz = ctl.position
                 sx, sy, sz = stud
