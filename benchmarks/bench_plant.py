@@ -47,7 +47,7 @@ PARTS = (
     ("set_reference", "controller set_reference (every third cycle, per cycle)"),
     ("controller", "controller step_cycle"),
     ("contact", "contact: add the knot, advance, read the loads"),
-    ("ft", "F/T update (with its 60 Hz output processing)"),
+    ("ft", "F/T update, the plant's call (with its 60 Hz output processing)"),
     ("safety", "protective-stop check"),
     ("episode", "15 s episode of controller and contact (a former test)"),
 )
@@ -85,20 +85,24 @@ def child(argv: list[str]) -> None:
     setpoints = [setpoint(k) for k in range(n)]
     knots: list[tuple[int, tuple[float, float, float]]] = []
     updates: list[tuple[Any, ...]] = []
-    ft_update = FTSensorModel.update
+    # the method the plant calls per cycle (a revision before update_trusted: update)
+    ft_method = "update_trusted" if hasattr(FTSensorModel, "update_trusted") else "update"
+    ft_update = getattr(FTSensorModel, ft_method)
 
     def recorded_update(self: Any, *a: Any) -> Any:
         updates.append(a)
         return ft_update(self, *a)
 
-    FTSensorModel.update = recorded_update  # type: ignore[method-assign]
+    setattr(FTSensorModel, ft_method, recorded_update)
     plant = make()
     for k in range(n):
         if k % 3 == 0:
             plant.set_setpoint(setpoints[k])
         plant.step_cycle()
         knots.append((plant.tick, plant.position))
-    FTSensorModel.update = ft_update  # type: ignore[method-assign]
+    setattr(FTSensorModel, ft_method, ft_update)
+    if not updates:
+        raise SystemExit(f"bench_plant: the plant made no FTSensorModel.{ft_method} calls")
 
     def run_plant(p: Any) -> None:
         for k in range(n):
@@ -131,9 +135,9 @@ def child(argv: list[str]) -> None:
             m.loads()
 
     def run_ft(p: Any) -> None:
-        f = p.ft
+        f = getattr(p.ft, ft_method)
         for a in updates:
-            f.update(*a)
+            f(*a)
 
     loads = [list(a[1]) for a in updates]
 

@@ -413,6 +413,13 @@ class EgmControllerModel:
         ori = self._pending[2] if orientation is None else _orientation(orientation)
         self._pending = (pos, vff, ori)
 
+    def set_reference_trusted(self, position: Vec3, velocity_ff: Vec3 | None = None) -> None:
+        """:meth:`set_reference` for a caller that has validated the setpoint: *position*
+        (and *velocity_ff*, if given) a tuple of three finite floats; the orientation is
+        kept. Nothing is checked or converted."""
+        vff = _ZERO3 if velocity_ff is None else velocity_ff
+        self._pending = (position, vff, self._pending[2])
+
     def retime(self, params: ControllerParams) -> None:
         """Continue from the current cycle boundary with *params*' gain and pipeline delay
         (a :class:`ControllerStep`); every other parameter must be unchanged.
@@ -487,6 +494,13 @@ class EgmControllerModel:
                     continue
             self._advance_axis(i, w, self._params.cycle_s)
 
+    def step(self) -> tuple[float, Vec3]:
+        """:meth:`step_cycle`, then the new boundary's :attr:`time_s` and :attr:`position`
+        (one call for a plant stepping every cycle)."""
+        self.step_cycle()
+        xs = self._x if self._servo is None else self._xa
+        return self._t0 + self._cycle * self._params.cycle_s, (xs[0], xs[1], xs[2])
+
     def _step_arm(self, ref: Vec3, vff: Vec3) -> None:
         """One cycle with the arm stages: EGM law, acceleration limit, servo (module doc)."""
         k = self._k
@@ -496,6 +510,8 @@ class EgmControllerModel:
         xs, vs, clamp = self._x, self._v, self._clamp
         servo = self._servo
         xa, va = self._xa, self._va
+        if servo is not None:
+            f11, f12, f21, f22, h1, h2, r1, r2 = servo
         for i in range(3):
             x0, v0 = xs[i], vs[i]
             w = k * ref[i] + vff[i]
@@ -521,7 +537,6 @@ class EgmControllerModel:
             if servo is None:
                 xa[i], va[i] = xs[i], vs[i]
             else:
-                f11, f12, f21, f22, h1, h2, r1, r2 = servo
                 a, b = xa[i], va[i]
                 slope = xs[i] - x0
                 xa[i] = f11 * a + f12 * b + h1 * x0 + r1 * slope
@@ -809,6 +824,7 @@ def _vec3(values: Sequence[float], what: str) -> Vec3:
 
 
 _PLAIN: Final = (list, tuple)
+_ZERO3: Final[Vec3] = (0.0, 0.0, 0.0)
 
 
 def _orientation(values: Sequence[float] | None) -> tuple[float, ...] | None:

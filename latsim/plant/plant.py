@@ -208,31 +208,38 @@ class Plant:
         """
         self.controller.set_reference(position, speed)
 
+    def set_setpoint_trusted(self, position: Vec3, speed: Vec3 | None = None) -> None:
+        """:meth:`set_setpoint` for a caller that has validated the setpoint: *position*
+        (and *speed*, if given) a tuple of three finite floats, checked no further."""
+        self.controller.set_reference_trusted(position, speed)
+
     def advance_to_tick(self, tick: int) -> None:
         """Advance controller, contact and F/T sensor through every cycle ending by *tick*,
         or up to the cycle a protective stop trips at (the plant then stands still)."""
         ctl, contact, ft = self.controller, self.contact, self.ft
         target_cycle = tick // self.cycle_ticks
-        if ctl.cycle >= target_cycle or self.stop is not None:
+        cycle = ctl.cycle
+        if cycle >= target_cycle or self.stop is not None:
             return
         mass = self._distal_mass
         safety = self.safety
+        check = safety.enabled
         cycle_ticks = self.cycle_ticks
-        while ctl.cycle < target_cycle:
-            if ctl.cycle >= self._next_retime:
+        step, advance, update = ctl.step, contact.advance_knot_tick, ft.update_trusted
+        while cycle < target_cycle:
+            if cycle >= self._next_retime:
                 self._retime()
-            ctl.step_cycle()
-            t = ctl.time_s
+            t, position = step()
+            cycle += 1
             # the cycle boundary's tick (t is on the grid); the controller's position is
             # three finite floats: the contact model's tick path checks neither again
-            now = ctl.cycle * cycle_ticks
-            (force, moment, inertial), stud = contact.advance_knot_tick(now, ctl.position)
+            (force, moment, inertial), stud = advance(cycle * cycle_ticks, position)
             # task frame -> sensor (tool) frame: R^T v with R = diag(1, -1, -1)
             wrench = (force[0], -force[1], -force[2], moment[0], -moment[1], -moment[2])
             accel = (inertial[0] / mass, inertial[1] / mass, inertial[2] / mass)
-            load = ft.update_trusted(t, wrench, _TOOL_ROWS, accel)
-            if safety.enabled:
-                fx, fy, fz = ctl.position
+            load = update(t, wrench, _TOOL_ROWS, accel)
+            if check:
+                fx, fy, fz = position
                 sx, sy, sz = stud
                 stop = safety.check(t, (sx - fx, sy - fy, sz - fz), load)
                 if stop is not None:

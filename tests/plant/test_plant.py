@@ -138,3 +138,67 @@ def test_periods_off_the_tick_grid_are_rejected_with_their_key() -> None:
     camera = replace(PARAMS.camera, frame_rate_hz=70.0)
     with pytest.raises(ConfigError, match=r"camera\.frame_rate_hz"):
         make_plant(replace(PARAMS, camera=camera))
+
+
+def test_the_trusted_setpoint_path_drives_the_plant_as_the_checked_one() -> None:
+    """Plant.set_setpoint_trusted (and the controller's set_reference_trusted) for a caller
+    that validated its tuples: the same trajectory, loads and F/T stream, bit for bit."""
+    checked, trusted = make_plant(), make_plant()
+    for k in range(900):
+        if k % 3 == 0:
+            x, y, z = setpoint(k)
+            checked.set_setpoint([x, y, z])
+            trusted.set_setpoint_trusted((x, y, z))
+        checked.step_cycle()
+        trusted.step_cycle()
+        assert trusted.feedback() == checked.feedback()
+    assert trusted.snapshot == checked.snapshot
+    assert trusted.read_ft(3.6, -np.inf) == checked.read_ft(3.6, -np.inf)
+
+
+def test_the_controllers_step_returns_the_new_boundarys_time_and_position() -> None:
+    stepped, reference = make_plant().controller, make_plant().controller
+    for k in range(300):
+        if k % 3 == 0:
+            stepped.set_reference(setpoint(k))
+            reference.set_reference(setpoint(k))
+        t, position = stepped.step()
+        reference.step_cycle()
+        assert (t, position) == (reference.time_s, reference.position)
+
+
+def test_the_tool_rows_the_ft_model_reads_are_the_tool_rotation() -> None:
+    from latsim.plant.plant import _TOOL_ROWS, TOOL_ROTATION
+
+    assert [list(row) for row in _TOOL_ROWS] == TOOL_ROTATION.tolist()
+
+
+@settings(max_examples=300)
+@given(
+    st.lists(
+        st.one_of(
+            st.floats(-2000.0, 2000.0),
+            st.sampled_from([330.0, -330.0, 990.0, 30.0, -30.0, 29.9, float("nan")]),
+        ),
+        min_size=6,
+        max_size=6,
+    )
+)
+def test_the_stop_checks_unrolled_path_trips_as_the_loop(load_: list[float]) -> None:
+    """The monitor's unrolled F/T test returns what its loop over the axes returns (the
+    loop is the rule: first axis at or over its limit, a NaN never trips)."""
+    from latsim.plant.safety import FT_AXES
+
+    monitor = make_plant(PAPER).safety
+    limits = [monitor.thresholds[f"ft-{axis}"] for axis in FT_AXES]
+    expected = next(
+        (
+            (f"ft-{axis}", value, limit)
+            for axis, value, limit in zip(FT_AXES, load_, limits, strict=True)
+            if abs(value) >= limit
+        ),
+        None,
+    )
+    stop = monitor.check(1.0, (0.0, 0.0, 0.0), load_)
+    got = None if stop is None else (stop.cause, stop.value, stop.limit)
+    assert got == expected
