@@ -27,14 +27,16 @@ executors). On the grid, and with random numbers drawn in blocks aligned to the 
 output ticks, the output depends only on the piecewise-linear load and the generator:
 extra updates that lie on the same line change nothing (tested).
 
-Cost: an update computes the load in plain Python floats and appends it; the numpy work
-runs lazily in batches of whole output periods (50 internal samples each), when an output
-is read or when a second of updates is pending. A batch is vectorised over its internal
-samples and axes (the filter's effect over a period is one weighted sum, see
-``FTSensorModel._weights``); noise and drift are drawn ahead for half a second of periods,
-so a read of one 60 Hz period costs one pass of about 25 small numpy operations. On arrays
-this small a numpy call costs its overhead rather than its work: a period read on its own
-costs about three times as much as one of 30 read at once.
+Cost: an update computes the load in plain Python floats and appends it (the plant calls
+:meth:`FTSensorModel.update_trusted`, which skips the conversions); the internal samples are
+computed lazily in batches of whole output periods (50 internal samples each), when an
+output is read or when a second of updates is pending. Noise and drift are drawn ahead for
+half a second of periods (one generator call), and both they and a batch's conditioning
+(interpolation, bias, drift, noise, quantisation, clipping) run in compiled kernels
+(:mod:`latsim.plant._ft_kernel`, numba, cached on disk; :func:`compile_kernels` before
+forking workers), bit-identical to the numpy code they replaced. The filter's effect over a
+period is one weighted sum (see ``FTSensorModel._weights``), kept as numpy's ``matmul``
+(BLAS), whose summation order a loop would not reproduce.
 """
 
 from __future__ import annotations
