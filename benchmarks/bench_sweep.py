@@ -77,6 +77,7 @@ def child_compile(args: argparse.Namespace) -> dict[str, Any]:
 
     out: dict[str, Any] = {"import_s": time.perf_counter() - t0, "kernels": {}}
     for name, module in (
+        ("controller", "latsim.plant.controller"),
         ("contact", "latsim.plant.contact"),
         ("F/T", "latsim.plant.ft_sensor"),
         ("HOG", "latsim.sensing.hog"),

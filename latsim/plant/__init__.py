@@ -29,6 +29,7 @@ from latsim.plant.plant import (
     CameraShot,
     Plant,
     PlantParams,
+    compile_kernels,
     drift_schedule,
     look_at,
 )
@@ -52,6 +53,7 @@ __all__ = [
     "Plant",
     "PlantParams",
     "TaskGeometry",
+    "compile_kernels",
     "drift_schedule",
     "look_at",
 ]

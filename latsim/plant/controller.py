@@ -57,6 +57,7 @@ import numpy as np
 import scipy.linalg
 
 from latsim.errors import ConfigError
+from latsim.plant import _controller_kernel as _ck
 from latsim.ticks import whole_multiple
 
 Vec3 = tuple[float, float, float]
@@ -65,8 +66,8 @@ Vec3 = tuple[float, float, float]
 _K_VELOCITY_MODE: Final[float] = 1e-9
 """Gains at or below this (1/s) are pure velocity mode (EGM's PosCorrGain = 0)."""
 
-_MAX_SEGMENTS: Final[int] = 8
-"""Clamp engage/release events handled within one 4 ms cycle per axis (2 suffice in practice)."""
+_motion = _ck.motion
+"""One cycle's motion, compiled (:mod:`latsim.plant._controller_kernel`)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -324,29 +325,22 @@ class EgmControllerModel:
     """
 
     __slots__ = (
+        "_C",
         "_active",
-        "_amax_step",
-        "_clamp",
         "_cps",
         "_cycle",
         "_delay",
         "_delay_line",
         "_fault",
         "_fault_cycle",
-        "_flow_h",
         "_halted",
         "_k",
         "_latched",
         "_params",
         "_pending",
-        "_servo",
+        "_position_at",
         "_t0",
-        "_v",
-        "_va",
-        "_vmax",
         "_wf",
-        "_x",
-        "_xa",
     )
 
     def __init__(
@@ -363,24 +357,29 @@ class EgmControllerModel:
         self._t0 = float(t0_s)
         self._k = params.gain_per_s
         self._wf = 2.0 * math.pi * params.lp_bandwidth_hz
-        self._vmax = params.max_speed_m_per_s
         self._cps = params.cycles_per_sample
         self._delay = params.delay_cycles
-        self._flow_h = _flow(self._k, self._wf, params.cycle_s)
         position = _vec3(initial_position, "initial_position")
-        self._x = list(position)
-        self._v = [0.0, 0.0, 0.0]
-        # Arm stages: the servo's exact per-cycle transition (None = no stage) and its state,
-        # the TCP; the acceleration limit as the largest speed change per cycle (0 = none).
-        self._servo = (
-            _servo_flow(params.servo_bandwidth_hz, params.servo_damping_ratio, params.cycle_s)
-            if params.servo_bandwidth_hz > 0.0
-            else None
-        )
-        self._xa = list(position)
-        self._va = [0.0, 0.0, 0.0]
-        self._amax_step = params.max_acceleration_m_per_s2 * params.cycle_s
-        self._clamp = [0, 0, 0]
+        # Parameters and motion state in one array, the compiled motion's (layout in
+        # latsim.plant._controller_kernel): the reference (x, v), the TCP (servo output) and
+        # the clamp per axis; the arm stages as the servo's exact per-cycle transition and
+        # the acceleration limit as the largest speed change per cycle (0 = none).
+        C = self._C = np.zeros(_ck.C_LEN)
+        C[_ck.C_K] = self._k
+        C[_ck.C_WF] = self._wf
+        C[_ck.C_VMAX] = params.max_speed_m_per_s
+        C[_ck.C_DT] = params.cycle_s
+        C[_ck.C_AMAX] = params.max_acceleration_m_per_s2 * params.cycle_s
+        C[_ck.C_FLOW : _ck.C_FLOW + 6] = _flow(self._k, self._wf, params.cycle_s)
+        if params.servo_bandwidth_hz > 0.0:
+            C[_ck.C_SERVO] = 1.0
+            C[_ck.C_SF : _ck.C_SF + 8] = _servo_flow(
+                params.servo_bandwidth_hz, params.servo_damping_ratio, params.cycle_s
+            )
+        C[_ck.C_X : _ck.C_X + 3] = position
+        C[_ck.C_XA : _ck.C_XA + 3] = position
+        # the TCP: the servo stage's output, or the motion reference without that stage
+        self._position_at = _ck.C_XA if params.servo_bandwidth_hz > 0.0 else _ck.C_X
         orientation = _orientation(initial_orientation)
         hold: _Setpoint = (position, (0.0, 0.0, 0.0), orientation)
         self._pending: _Setpoint = hold
@@ -449,7 +448,8 @@ class EgmControllerModel:
             )
         self._params = params
         self._k = params.gain_per_s
-        self._flow_h = _flow(self._k, self._wf, params.cycle_s)
+        self._C[_ck.C_K] = self._k
+        self._C[_ck.C_FLOW : _ck.C_FLOW + 6] = _flow(self._k, self._wf, params.cycle_s)
         delay = params.delay_cycles
         line = self._delay_line
         if delay > self._delay:
@@ -475,72 +475,16 @@ class EgmControllerModel:
         else:
             active = self._latched
         self._active = active
-        ref, vff = active[0], active[1]
-        k = self._k
-        p11, p12, p21, p22, g1, g2 = self._flow_h
-        vmax = self._vmax
-        xs, vs, clamp = self._x, self._v, self._clamp
-        if self._servo is not None or self._amax_step > 0.0:
-            self._step_arm(ref, vff)
-            return
-        for i in range(3):
-            w = k * ref[i] + vff[i]
-            if clamp[i] == 0:
-                x, v = xs[i], vs[i]
-                v1 = p21 * x + p22 * v + g2 * w
-                if -vmax <= v1 <= vmax:
-                    xs[i] = p11 * x + p12 * v + g1 * w
-                    vs[i] = v1
-                    continue
-            self._advance_axis(i, w, self._params.cycle_s)
+        (r0, r1, r2), (f0, f1, f2) = active[0], active[1]
+        _motion(self._C, r0, r1, r2, f0, f1, f2)
 
     def step(self) -> tuple[float, Vec3]:
         """:meth:`step_cycle`, then the new boundary's :attr:`time_s` and :attr:`position`
         (one call for a plant stepping every cycle)."""
         self.step_cycle()
-        xs = self._x if self._servo is None else self._xa
-        return self._t0 + self._cycle * self._params.cycle_s, (xs[0], xs[1], xs[2])
-
-    def _step_arm(self, ref: Vec3, vff: Vec3) -> None:
-        """One cycle with the arm stages: EGM law, acceleration limit, servo (module doc)."""
-        k = self._k
-        dt = self._params.cycle_s
-        p11, p12, p21, p22, g1, g2 = self._flow_h
-        vmax, amax = self._vmax, self._amax_step
-        xs, vs, clamp = self._x, self._v, self._clamp
-        servo = self._servo
-        xa, va = self._xa, self._va
-        if servo is not None:
-            f11, f12, f21, f22, h1, h2, r1, r2 = servo
-        for i in range(3):
-            x0, v0 = xs[i], vs[i]
-            w = k * ref[i] + vff[i]
-            done = False
-            if clamp[i] == 0:
-                v1 = p21 * x0 + p22 * v0 + g2 * w
-                if -vmax <= v1 <= vmax:
-                    xs[i] = p11 * x0 + p12 * v0 + g1 * w
-                    vs[i] = v1
-                    done = True
-            if not done:
-                self._advance_axis(i, w, dt)
-            if amax > 0.0:
-                dv = vs[i] - v0
-                if dv > amax or dv < -amax:
-                    # the planner's limit: a constant-acceleration ramp over the cycle, and
-                    # the filter state is the limited speed (anti-windup, as at the clamp)
-                    v1 = v0 + (amax if dv > 0.0 else -amax)
-                    vs[i] = v1
-                    xs[i] = x0 + 0.5 * (v0 + v1) * dt
-                    if clamp[i] != 0 and clamp[i] * v1 < vmax:
-                        clamp[i] = 0
-            if servo is None:
-                xa[i], va[i] = xs[i], vs[i]
-            else:
-                a, b = xa[i], va[i]
-                slope = xs[i] - x0
-                xa[i] = f11 * a + f12 * b + h1 * x0 + r1 * slope
-                va[i] = f21 * a + f22 * b + h2 * x0 + r2 * slope
+        i = self._position_at
+        x, y, z = self._C[i : i + 3].tolist()
+        return self._t0 + self._cycle * self._params.cycle_s, (x, y, z)
 
     def advance_cycles(self, n: int) -> None:
         """Advance *n* >= 0 cycles.
@@ -588,20 +532,22 @@ class EgmControllerModel:
     def position(self) -> Vec3:
         """TCP position at the current cycle boundary (m): the servo stage's output, or the
         motion reference without that stage."""
-        xs = self._x if self._servo is None else self._xa
-        return (xs[0], xs[1], xs[2])
+        i = self._position_at
+        x, y, z = self._C[i : i + 3].tolist()
+        return (x, y, z)
 
     @property
     def velocity(self) -> Vec3:
         """TCP velocity at the current cycle boundary (m/s)."""
-        vs = self._v if self._servo is None else self._va
-        return (vs[0], vs[1], vs[2])
+        i = self._position_at + (_ck.C_V - _ck.C_X)
+        x, y, z = self._C[i : i + 3].tolist()
+        return (x, y, z)
 
     @property
     def reference_position(self) -> Vec3:
         """The motion reference the P loop closes on (m): EGM's output before the servo."""
-        xs = self._x
-        return (xs[0], xs[1], xs[2])
+        x, y, z = self._C[_ck.C_X : _ck.C_X + 3].tolist()
+        return (x, y, z)
 
     @property
     def orientation(self) -> tuple[float, ...] | None:
@@ -616,8 +562,8 @@ class EgmControllerModel:
     @property
     def clamped(self) -> tuple[bool, bool, bool]:
         """Per axis, whether the speed clamp holds at the current boundary."""
-        c = self._clamp
-        return (c[0] != 0, c[1] != 0, c[2] != 0)
+        c = self._C[_ck.C_CL : _ck.C_CL + 3].tolist()
+        return (c[0] != 0.0, c[1] != 0.0, c[2] != 0.0)
 
     @property
     def fault(self) -> bool:
@@ -660,59 +606,23 @@ class EgmControllerModel:
                     self._fault_cycle = cycle
                 if self._params.halt_on_fault:
                     self._halted = True
-                    self._v = [0.0, 0.0, 0.0]
-                    self._va = [0.0, 0.0, 0.0]
-                    self._clamp = [0, 0, 0]
+                    C = self._C
+                    C[_ck.C_V : _ck.C_V + 3] = 0.0
+                    C[_ck.C_VA : _ck.C_VA + 3] = 0.0
+                    C[_ck.C_CL : _ck.C_CL + 3] = 0.0
                     return True
         self._latched = new
         return False
 
-    def _advance_axis(self, i: int, w: float, duration: float) -> None:
-        """Exact motion of axis *i* over *duration* with input ``w = k r + v_ff``, clamp aware."""
-        k, wf, vmax = self._k, self._wf, self._vmax
-        x, v, c = self._x[i], self._v[i], self._clamp[i]
-        remaining = duration
-        for _ in range(_MAX_SEGMENTS):
-            if remaining <= 0.0:
-                break
-            if c != 0:
-                # Pinned at c*vmax: the clamp holds while the filter still pushes outward,
-                # i.e. while c*(w - k x) >= vmax; x moves linearly, so solve for the release.
-                push = c * (w - k * x) - vmax
-                if k > _K_VELOCITY_MODE:
-                    t_release = push / (k * vmax)
-                else:
-                    t_release = math.inf if push >= 0.0 else 0.0
-                if t_release >= remaining:
-                    x += c * vmax * remaining
-                    v = c * vmax
-                    remaining = 0.0
-                    break
-                t_release = max(t_release, 0.0)
-                x += c * vmax * t_release
-                v = c * vmax
-                remaining -= t_release
-                c = 0
-                continue
-            p11, p12, p21, p22, g1, g2 = _flow(k, wf, remaining)
-            v_end = p21 * x + p22 * v + g2 * w
-            if -vmax <= v_end <= vmax:
-                x = p11 * x + p12 * v + g1 * w
-                v = v_end
-                remaining = 0.0
-                break
-            side = 1 if v_end > 0.0 else -1
-            t_hit = _time_to_speed(k, wf, x, v, w, side * vmax, remaining)
-            q11, q12, _, _, h1, _ = _flow(k, wf, t_hit)
-            x = q11 * x + q12 * v + h1 * w
-            v = side * vmax
-            c = side
-            remaining -= t_hit
-        else:
-            # Unreachable with a finite input (each segment ends in a state from which the
-            # next one makes progress); keep the motion continuous if it ever happens.
-            x += v * remaining
-        self._x[i], self._v[i], self._clamp[i] = x, v, c
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's on-disk cache) the controller's motion kernel now by
+    running a tiny model through a clamped and an unclamped cycle with the arm stages: a
+    parent calls it before forking workers, which then inherit it."""
+    model = EgmControllerModel(ControllerParams.paper(), (0.0, 0.0, 0.0))
+    model.set_reference((1.0, 0.0, 0.0))
+    for _ in range(40):
+        model.step_cycle()
 
 
 def _flow(k: float, wf: float, tau: float) -> tuple[float, float, float, float, float, float]:
@@ -780,30 +690,6 @@ def _servo_flow(
         float(e[0, 3]),
         float(e[1, 3]),
     )
-
-
-def _time_to_speed(
-    k: float, wf: float, x: float, v: float, w: float, target: float, horizon: float
-) -> float:
-    """First time in ``[0, horizon]`` at which the unclamped speed reaches *target*.
-
-    The speed starts inside the limit and ends beyond it at *horizon*; bisection on the
-    closed form, to 1e-12 s (the speed's crossing is then exact to float precision).
-    """
-    sign = 1.0 if target > 0.0 else -1.0
-    if sign * v >= sign * target:
-        return 0.0
-    lo, hi = 0.0, horizon
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        _, _, p21, p22, _, g2 = _flow(k, wf, mid)
-        if sign * (p21 * x + p22 * v + g2 * w) >= sign * target:
-            hi = mid
-        else:
-            lo = mid
-        if hi - lo <= 1e-12:
-            break
-    return hi
 
 
 def _vec3(values: Sequence[float], what: str) -> Vec3:

@@ -29,6 +29,9 @@ import numpy as np
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError
 from latsim.geometry import gravity_wrench_in_sensor_batch
+from latsim.plant import contact as _contact
+from latsim.plant import controller as _controller
+from latsim.plant import ft_sensor as _ft_sensor
 from latsim.plant.camera import Box, CameraParams, CameraRenderer, UInt8Array, held_stud_box
 from latsim.plant.contact import ContactModel, ContactParams, ContactSnapshot, TaskGeometry
 from latsim.plant.controller import (
@@ -321,6 +324,15 @@ class Plant:
         return self.renderer.render(shot.T_wc, (held_stud_box(T_stud),))
 
 
+def compile_kernels() -> None:
+    """Compile (or load from numba's on-disk cache) every compiled kernel of the plant now:
+    the controller's motion, the contact integration and the F/T sensor's. A parent calls
+    it before forking workers, which then inherit them instead of each compiling them."""
+    _controller.compile_kernels()
+    _contact.compile_kernels()
+    _ft_sensor.compile_kernels()
+
+
 _NEVER = 1 << 62
 """A cycle index no run reaches: no drift step pending."""
 
@@ -361,6 +373,7 @@ __all__ = [
     "CameraShot",
     "Plant",
     "PlantParams",
+    "compile_kernels",
     "drift_schedule",
     "look_at",
 ]

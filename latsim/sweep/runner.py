@@ -55,8 +55,7 @@ from latsim.execution import STRATEGIES
 from latsim.fitting import fit_knn_policy
 from latsim.metrics import NUMBER_COLUMNS, SUMMARY_COLUMNS, metrics_from_trace, metrics_row
 from latsim.metrics import preload as preload_metrics
-from latsim.plant.contact import compile_kernels as compile_contact_kernels
-from latsim.plant.ft_sensor import compile_kernels as compile_ft_kernels
+from latsim.plant import compile_kernels as compile_plant_kernels
 from latsim.policy import ARRAYS_FILE, POLICY_FILE, KNNPolicy
 from latsim.provenance import code_version
 from latsim.sensing.hog import compile_kernels as compile_hog_kernels
@@ -610,8 +609,7 @@ def run_sweep(
     policy_digest: str | None = None
     # what every run needs, loaded (and compiled) once here so the forked workers inherit it
     preload_metrics()
-    compile_contact_kernels()
-    compile_ft_kernels()
+    compile_plant_kernels()
     compile_hog_kernels()
     try:
         demo_keys = {spec: run_provenance(scenario, spec, None)[RUN_KEY] for spec in demos}
