@@ -63,8 +63,9 @@ from latsim.ticks import whole_multiple
 Vec3 = tuple[float, float, float]
 """A Cartesian vector (x, y, z)."""
 
-_K_VELOCITY_MODE: Final[float] = 1e-9
-"""Gains at or below this (1/s) are pure velocity mode (EGM's PosCorrGain = 0)."""
+_K_VELOCITY_MODE: Final[float] = _ck.K_VELOCITY_MODE
+"""Gains at or below this (1/s) are pure velocity mode (EGM's PosCorrGain = 0); the
+compiled motion's threshold, so both agree."""
 
 _motion = _ck.motion
 """One cycle's motion, compiled (:mod:`latsim.plant._controller_kernel`)."""
