@@ -27,6 +27,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import machine, write_section
 
+# the whole plant package, as in any simulation: numba and the other kernels are loaded
+# (with them the garbage collector has more objects to scan, which a lone F/T model hides)
+import latsim.plant  # noqa: F401
 from latsim.plant.ft_sensor import FTSensorModel, FTSensorParams
 from latsim.sim.scenario import load
 
