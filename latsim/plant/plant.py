@@ -29,6 +29,9 @@ import numpy as np
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError
 from latsim.geometry import gravity_wrench_in_sensor_batch
+from latsim.plant import contact as _contact
+from latsim.plant import controller as _controller
+from latsim.plant import ft_sensor as _ft_sensor
 from latsim.plant.camera import Box, CameraParams, CameraRenderer, UInt8Array, held_stud_box
 from latsim.plant.contact import ContactModel, ContactParams, ContactSnapshot, TaskGeometry
 from latsim.plant.controller import (
@@ -48,7 +51,7 @@ TOOL_ROTATION: FloatArray = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0
 TOOL_QUATERNION = (0.0, 1.0, 0.0, 0.0)
 """:data:`TOOL_ROTATION` as a scalar-first unit quaternion (180 degrees about x)."""
 
-_TOOL_ROWS: tuple[tuple[float, ...], ...] = tuple(tuple(row) for row in TOOL_ROTATION.tolist())
+_TOOL_ROWS: tuple[Vec3, Vec3, Vec3] = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
 """:data:`TOOL_ROTATION` as rows of floats: what the F/T model reads (no per-cycle tolist)."""
 
 
@@ -208,31 +211,38 @@ class Plant:
         """
         self.controller.set_reference(position, speed)
 
+    def set_setpoint_trusted(self, position: Vec3, speed: Vec3 | None = None) -> None:
+        """:meth:`set_setpoint` for a caller that has validated the setpoint: *position*
+        (and *speed*, if given) a tuple of three finite floats, checked no further."""
+        self.controller.set_reference_trusted(position, speed)
+
     def advance_to_tick(self, tick: int) -> None:
         """Advance controller, contact and F/T sensor through every cycle ending by *tick*,
         or up to the cycle a protective stop trips at (the plant then stands still)."""
         ctl, contact, ft = self.controller, self.contact, self.ft
         target_cycle = tick // self.cycle_ticks
-        if ctl.cycle >= target_cycle or self.stop is not None:
+        cycle = ctl.cycle
+        if cycle >= target_cycle or self.stop is not None:
             return
         mass = self._distal_mass
         safety = self.safety
+        check = safety.enabled
         cycle_ticks = self.cycle_ticks
-        while ctl.cycle < target_cycle:
-            if ctl.cycle >= self._next_retime:
+        step, advance, update = ctl.step, contact.advance_knot_tick, ft.update_trusted
+        while cycle < target_cycle:
+            if cycle >= self._next_retime:
                 self._retime()
-            ctl.step_cycle()
-            t = ctl.time_s
+            t, position = step()
+            cycle += 1
             # the cycle boundary's tick (t is on the grid); the controller's position is
             # three finite floats: the contact model's tick path checks neither again
-            now = ctl.cycle * cycle_ticks
-            (force, moment, inertial), stud = contact.advance_knot_tick(now, ctl.position)
+            (force, moment, inertial), stud = advance(cycle * cycle_ticks, position)
             # task frame -> sensor (tool) frame: R^T v with R = diag(1, -1, -1)
             wrench = (force[0], -force[1], -force[2], moment[0], -moment[1], -moment[2])
             accel = (inertial[0] / mass, inertial[1] / mass, inertial[2] / mass)
-            load = ft.update(t, wrench, _TOOL_ROWS, accel)
-            if safety.enabled:
-                fx, fy, fz = ctl.position
+            load = update(t, wrench, _TOOL_ROWS, accel)
+            if check:
+                fx, fy, fz = position
                 sx, sy, sz = stud
                 stop = safety.check(t, (sx - fx, sy - fy, sz - fz), load)
                 if stop is not None:
@@ -314,6 +324,15 @@ class Plant:
         return self.renderer.render(shot.T_wc, (held_stud_box(T_stud),))
 
 
+def compile_kernels() -> None:
+    """Compile (or load from numba's on-disk cache) every compiled kernel of the plant now:
+    the controller's motion, the contact integration and the F/T sensor's. A parent calls
+    it before forking workers, which then inherit them instead of each compiling them."""
+    _controller.compile_kernels()
+    _contact.compile_kernels()
+    _ft_sensor.compile_kernels()
+
+
 _NEVER = 1 << 62
 """A cycle index no run reaches: no drift step pending."""
 
@@ -354,6 +373,7 @@ __all__ = [
     "CameraShot",
     "Plant",
     "PlantParams",
+    "compile_kernels",
     "drift_schedule",
     "look_at",
 ]
