@@ -62,3 +62,15 @@ class Observation:
         object.__setattr__(self, "t_obs", t_obs)
         object.__setattr__(self, "vector", _frozen_vector("vector", self.vector))
         object.__setattr__(self, "anchor", _frozen_vector("anchor", self.anchor))
+
+    @classmethod
+    def trusted(cls, t_obs: float, vector: FloatArray, anchor: FloatArray) -> Observation:
+        """Build without checking or copying, for a caller that has checked what the
+        constructor checks: *t_obs* a finite float, *vector* and *anchor* fresh, finite,
+        read-only float64 arrays of shape ``(n,)`` that nothing writes (the run loop's
+        observation assembler, once per inference)."""
+        observation = object.__new__(cls)
+        object.__setattr__(observation, "t_obs", t_obs)
+        object.__setattr__(observation, "vector", vector)
+        object.__setattr__(observation, "anchor", anchor)
+        return observation

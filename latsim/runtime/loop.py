@@ -14,7 +14,8 @@ driver (the SimPy cell, a real-time runner, a test) owns the clock and the I/O a
   chunk to the executor and, for executors that infer back to back, may return the next
   request at once.
 
-Observations are assembled by :func:`latsim.sensing.assemble_observation` from
+Observations are assembled as :func:`latsim.sensing.assemble_observation` does (by an
+:class:`~latsim.sensing.ObservationAssembler` bound to the runtime's buffers) from
 :class:`~latsim.sensing.StreamBuffer` objects that the
 :class:`~latsim.runtime.ports.MeasurementSource` fills with what has been received by
 ``now``, so every modality is its newest received measurement and ``t_obs`` is the pose's
@@ -41,9 +42,9 @@ from latsim.sensing import (
     DEFAULT_ENCODERS,
     PAPER_LAYOUT,
     Encoder,
+    ObservationAssembler,
     ObservationLayout,
     StreamBuffer,
-    assemble_observation,
     encode_image_hog,
 )
 from latsim.trace import RowWriter, TraceRecorder
@@ -187,6 +188,7 @@ class Runtime:
         if self._frame_modality is not None:
             encoders[self._frame_modality] = self._encode_frame
         self._encoders = encoders
+        self._assembler = ObservationAssembler(self._buffers, layout, encoders, fixed=self._fixed)
         self._last_frame: npt.NDArray[Any] | None = None
         self._last_frame_code: FloatArray | None = None
         self._ready = False
@@ -345,13 +347,18 @@ class Runtime:
 
     def _observe(self, now: float) -> InferenceRequest:
         self._sensors.receive(now, self._buffers)
-        assembled = assemble_observation(
-            now, self._buffers, self._layout, self._encoders, fixed=self._fixed
-        )
-        observation = Observation(
-            t_obs=assembled.t_obs, vector=assembled.vector, anchor=assembled.anchor
-        )
-        return InferenceRequest(observation, now, assembled.capture_times)
+        assembler = self._assembler
+        parts = assembler.assemble_parts(now)
+        if parts is None:  # raises what assemble_observation raises, or assembles
+            assembled = assembler.assemble(now)
+            observation = Observation(
+                t_obs=assembled.t_obs, vector=assembled.vector, anchor=assembled.anchor
+            )
+            return InferenceRequest(observation, now, assembled.capture_times)
+        vector, t_obs, anchor, capture_times = parts
+        # what Observation's constructor checks and copies, the assembler has made sure of
+        observation = Observation.trusted(t_obs, vector, anchor)
+        return InferenceRequest(observation, now, MappingProxyType(capture_times))
 
     def _encode_frame(self, image: npt.NDArray[Any]) -> FloatArray:
         # Frames only get newer, so a frame used again is the one used last: encode it once.

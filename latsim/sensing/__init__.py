@@ -6,7 +6,8 @@
 - Encoders: pose -> 9D, wrench -> 6D, image -> 600D HOG (paper, "Sensor integration");
   :func:`hog_descriptor` is the HOG itself, bit-for-bit :func:`skimage.feature.hog`.
 - :class:`ObservationLayout` and :func:`assemble_observation`: ``o_t`` at evaluation time
-  from the newest measurements, stamped with the pose's capture time ``t_obs``.
+  from the newest measurements, stamped with the pose's capture time ``t_obs``;
+  :class:`ObservationAssembler` the same, bound once to a runtime's buffers.
 - :func:`synchronise_to_grid`: offline 10 Hz resampling of demonstrations.
 """
 
@@ -30,6 +31,7 @@ from latsim.sensing.observation import (
     DEFAULT_ENCODERS,
     AssembledObservation,
     Encoder,
+    ObservationAssembler,
     assemble_observation,
 )
 from latsim.sensing.stream_buffer import StreamBuffer
@@ -47,6 +49,7 @@ __all__ = [
     "LazyFrame",
     "Measurement",
     "Modality",
+    "ObservationAssembler",
     "ObservationLayout",
     "Sample",
     "StreamBuffer",

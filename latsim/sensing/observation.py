@@ -27,7 +27,14 @@ import numpy.typing as npt
 
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError, DataError
-from latsim.sensing.encoders import encode_image_hog, encode_pose, encode_wrench
+from latsim.geometry import pose7_to_pose9
+from latsim.sensing.encoders import (
+    POSE_DIM,
+    WRENCH_DIM,
+    encode_image_hog,
+    encode_pose,
+    encode_wrench,
+)
 from latsim.sensing.layout import PAPER_LAYOUT, ObservationLayout
 from latsim.sensing.stream_buffer import StreamBuffer
 
@@ -118,3 +125,164 @@ def assemble_observation(
         t_query=float(t),
         capture_times=MappingProxyType(capture_times),
     )
+
+
+# How a bound assembler encodes one modality (see ObservationAssembler).
+_FIXED, _POSE7, _ROW, _GENERIC = 0, 1, 2, 3
+
+
+class ObservationAssembler:
+    """:func:`assemble_observation` bound to one set of buffers, layout, encoders and fixed
+    modalities: the same observation, bit for bit, without re-deciding per call what the
+    layout and the encoders are (a runtime assembles one every inference).
+
+    Bound once, it reads each vector stream's newest row in place
+    (:meth:`~latsim.sensing.StreamBuffer.row_at_or_before`, no :class:`Measurement` per
+    modality), encodes a 7-D pose with :func:`~latsim.geometry.pose7_to_pose9` only when
+    its quaternion's bits differ from the previous call's (the position is copied, the
+    rotation columns reused: the same floats) and writes every block into the vector
+    directly (a buffer's rows were checked finite when appended; every other block is
+    checked here). Anything it does not recognise (another encoder, a frame stream) goes through
+    the modality's encoder as in :func:`assemble_observation`; any failure (a missing
+    buffer or encoder, no measurement yet, a block of the wrong length) is reported by
+    :func:`assemble_observation` itself, with its message.
+
+    :param buffers: one stream buffer per streamed modality, by modality name (read at
+        every :meth:`assemble`; the mapping is not copied, the buffers are bound).
+    :param layout: modalities and their order.
+    :param encoders: encoder per modality name.
+    :param fixed: constant, already encoded modalities (see :func:`assemble_observation`).
+    """
+
+    __slots__ = ("_anchor", "_buffers", "_dim", "_encoders", "_fixed", "_layout", "_plan", "_quat")
+
+    def __init__(
+        self,
+        buffers: Mapping[str, StreamBuffer],
+        layout: ObservationLayout = PAPER_LAYOUT,
+        encoders: Mapping[str, Encoder] = DEFAULT_ENCODERS,
+        *,
+        fixed: Mapping[str, FloatArray] | None = None,
+    ) -> None:
+        self._buffers = buffers
+        self._layout = layout
+        self._encoders = encoders
+        self._fixed = fixed
+        self._anchor = layout.anchor
+        self._dim = layout.dim
+        self._quat: tuple[bytes, list[float]] | None = None
+        self._plan = _plan(buffers, layout, encoders, fixed)
+
+    def assemble(self, t: float) -> AssembledObservation:
+        """The observation at *t*, exactly :func:`assemble_observation`'s."""
+        parts = self.assemble_parts(t)
+        if parts is None:
+            return self._generic(t)
+        vector, t_obs, anchor, capture_times = parts
+        return AssembledObservation(
+            vector=vector,
+            t_obs=t_obs,
+            anchor=anchor,
+            t_query=float(t),
+            capture_times=MappingProxyType(capture_times),
+        )
+
+    def assemble_parts(
+        self, t: float
+    ) -> tuple[FloatArray, float, FloatArray, dict[str, float]] | None:
+        """``(vector, t_obs, anchor, capture_times)`` of the observation at *t*: the
+        arrays fresh, finite and read-only, ``t_obs`` a finite float. ``None`` where
+        :func:`assemble_observation` would raise, a block is not finite (a policy's
+        observation refuses it) or this assembler does not apply: call :meth:`assemble`
+        then, for the observation or its error.
+
+        :raises DataError: the newest sample at or before *t* was discarded (``keep_last``),
+            as :func:`assemble_observation` raises."""
+        plan = self._plan
+        if plan is None:
+            return None
+        vector = np.empty(self._dim, dtype=np.float64)
+        capture_times: dict[str, float] = {}
+        anchor_name = self._anchor
+        anchor: FloatArray | None = None
+        for name, start, stop, kind, source, encoder in plan:
+            if kind == _FIXED:
+                vector[start:stop] = source
+                continue
+            if kind == _GENERIC:
+                measurement = source.latest_at_or_before(t)
+                if measurement is None:
+                    return None
+                assert encoder is not None
+                code = np.asarray(encoder(measurement.value), dtype=np.float64).reshape(-1)
+                if code.shape != (stop - start,) or not np.isfinite(code).all():
+                    return None
+                t_capture = measurement.t_capture
+            else:
+                found = source.row_at_or_before(t)
+                if found is None:
+                    return None
+                t_capture, row = found
+                code = self._pose9(row) if kind == _POSE7 else row
+            vector[start:stop] = code
+            capture_times[name] = t_capture
+            if name == anchor_name:
+                anchor = np.array(code, dtype=np.float64)
+        assert anchor is not None
+        vector.setflags(write=False)
+        anchor.setflags(write=False)
+        return vector, capture_times[anchor_name], anchor, capture_times
+
+    def _pose9(self, row: FloatArray) -> FloatArray:
+        """:func:`~latsim.sensing.encode_pose` of a finite 7-D row (a buffer's rows are
+        checked finite when appended): the rotation columns are computed once per distinct
+        quaternion (compared bit for bit, so a -0.0 is not a 0.0)."""
+        key = row[3:].tobytes()
+        cached = self._quat
+        if cached is None or cached[0] != key:
+            cached = self._quat = (key, pose7_to_pose9(row)[3:].tolist())
+        px, py, pz = row[:3].tolist()
+        return np.array((px, py, pz, *cached[1]), dtype=np.float64)
+
+    def _generic(self, t: float) -> AssembledObservation:
+        return assemble_observation(
+            t, self._buffers, self._layout, self._encoders, fixed=self._fixed
+        )
+
+
+_Step = tuple[str, int, int, int, Any, Encoder | None]
+"""One modality of a bound assembler: name, vector slice, kind, buffer or fixed value,
+encoder."""
+
+
+def _plan(
+    buffers: Mapping[str, StreamBuffer],
+    layout: ObservationLayout,
+    encoders: Mapping[str, Encoder],
+    fixed: Mapping[str, FloatArray] | None,
+) -> list[_Step] | None:
+    """How to assemble each modality, in layout order; ``None`` where
+    :func:`assemble_observation` must decide (and say what is wrong)."""
+    plan: list[_Step] = []
+    for modality in layout.modalities:
+        name = modality.name
+        where = layout.slice(name)
+        start, stop = int(where.start), int(where.stop)
+        if fixed and name in fixed:
+            if name == layout.anchor:
+                return None  # refused by assemble_observation
+            value = np.asarray(fixed[name], dtype=np.float64).reshape(-1)
+            if value.shape != (stop - start,) or not np.isfinite(value).all():
+                return None
+            plan.append((name, start, stop, _FIXED, value, None))
+            continue
+        buffer, encoder = buffers.get(name), encoders.get(name)
+        if buffer is None or encoder is None:
+            return None
+        kind = _GENERIC
+        if encoder is encode_pose and buffer.dim == 7 and stop - start == POSE_DIM:
+            kind = _POSE7
+        elif encoder is encode_wrench and buffer.dim == WRENCH_DIM == stop - start:
+            kind = _ROW
+        plan.append((name, start, stop, kind, buffer, encoder))
+    return plan

@@ -404,6 +404,28 @@ class StreamBuffer:
         position = self.position_at_or_before(t)
         return None if position < 0 else self.measurement(position)
 
+    def row_at_or_before(self, t: float) -> tuple[float, FloatArray] | None:
+        """The capture time and value of the newest sample captured at or before *t* in a
+        vector stream, or ``None`` if there is none: :meth:`latest_at_or_before` without a
+        :class:`Measurement` or a copy. The value is a read-only view of the buffer's
+        storage; a stored row is never written again, so the view keeps its values.
+
+        :raises DataError: a frame stream, or that sample was discarded (``keep_last``).
+        """
+        values = self._v
+        if values is None:
+            self._vector_storage()  # raises, naming the stream
+        assert values is not None
+        stop = self._stop
+        if t >= self._last_time and stop > self._start:
+            i = stop - 1  # the newest sample: the common query, no search needed
+        else:
+            position = self.position_at_or_before(t)
+            if position < 0:
+                return None
+            i = self._start + position
+        return float(self._t[i]), _readonly(values[i])
+
     def position_at_or_before(self, t: float) -> int:
         """Position (0 = oldest retained) of the newest sample at or before *t*, -1 if none."""
         position = int(self._t[self._start : self._stop].searchsorted(t, side="right")) - 1
