@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, final
 
+import numpy as np
+import numpy.typing as npt
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -116,17 +118,129 @@ class TraceRecorder:
             return pd.DataFrame({"t": pd.Series(dtype="float64")})
         return pd.DataFrame(self.columns(stream))
 
+    def extend(
+        self, stream: str, columns: tuple[str, ...], values: Sequence[Sequence[Any]]
+    ) -> None:
+        """Append many rows given by column: ``values[0]`` the times (s, floats), then one
+        sequence per name in *columns*, all of one length (what :meth:`writer` appends one
+        row at a time, without a call per row).
+
+        :raises DataError: *stream* exists with other columns, or the lengths differ.
+        """
+        if len(values) != len(columns) + 1 or len({len(v) for v in values}) > 1:
+            raise DataError(
+                f"trace stream {stream!r}: extend needs the times and one sequence per column "
+                f"{list(columns)}, all of one length; got {len(values)} sequences of lengths "
+                f"{[len(v) for v in values]}"
+            )
+        self.writer(stream, columns)  # checks the columns, creates the stream
+        self._rows[stream].extend(zip(*values, strict=True))
+
     def to_frame(self) -> pd.DataFrame:
-        """The union table: ``stream``, ``t`` and every stream's columns, sorted stably by time."""
+        """The union table: ``stream``, ``t`` and every stream's columns, sorted stably by time.
+
+        Built column by column in numpy: each stream's column takes the dtype pandas would
+        infer for it (float64, int64, bool or str), and the union the dtype
+        ``pandas.concat`` gives (a column some streams lack: float64 with NaN, ``str`` with
+        NaN, or object bools with NaN). Columns of other kinds (mixed, ``None``, other
+        scalar types) are left to ``pandas.concat`` itself: the same table either way.
+        """
+        names = self.streams()
+        if not names:
+            return pd.DataFrame({"stream": pd.Series(dtype="str"), "t": pd.Series(dtype="float64")})
+        table = self._union_by_column(names)
+        return self._union_by_concat(names) if table is None else table
+
+    def _union_by_concat(self, names: list[str]) -> pd.DataFrame:
         parts = []
-        for name in self.streams():
+        for name in names:
             part = self.frame(name)
             part.insert(0, "stream", name)
             parts.append(part)
-        if not parts:
-            return pd.DataFrame({"stream": pd.Series(dtype="str"), "t": pd.Series(dtype="float64")})
         table = pd.concat(parts, ignore_index=True, sort=False)
         return table.sort_values("t", kind="stable", ignore_index=True)
+
+    def _union_by_column(self, names: list[str]) -> pd.DataFrame | None:
+        """:meth:`_union_by_concat`'s table without a DataFrame per stream, or ``None``."""
+        # per union column, in concat's order (first appearance): (first row, values, kind)
+        union: dict[str, list[tuple[int, Any, str]]] = {}
+        lengths: list[int] = []
+        offset = 0
+        for name in names:
+            rows = self._rows[name]
+            columns = ("t", *self._names[name])
+            if set(map(len, rows)) != {len(columns)}:
+                self.columns(name)  # raises, naming the row
+            for column, values in zip(columns, zip(*rows, strict=True), strict=True):
+                kind = _kind(frozenset(map(type, values)))
+                if kind is None or column == "stream":
+                    return None  # other scalars, or the union's own column: concat decides
+                n = len(values)
+                if kind == "s":
+                    union.setdefault(column, []).append((offset, values, kind))
+                    continue
+                try:
+                    array = np.fromiter(values, _DTYPES[kind], count=n)
+                except OverflowError:  # an int beyond int64: pandas makes it an object
+                    return None
+                union.setdefault(column, []).append((offset, array, kind))
+            lengths.append(len(rows))
+            offset += len(rows)
+        total = offset
+        built: dict[str, Any] = {}
+        for column, pieces in union.items():
+            kinds = {kind for _, _, kind in pieces}
+            covered = sum(len(values) for _, values, _ in pieces) == total
+            out: npt.NDArray[Any]
+            if kinds <= {"f", "i"}:
+                if covered and kinds == {"i"}:
+                    out = np.empty(total, dtype=np.int64)
+                else:  # as concat: ints with floats, or with missing rows, are floats
+                    out = np.full(total, np.nan)
+            elif kinds == {"b"}:
+                # as concat: bools with missing rows are Python bools and NaN in objects
+                out = np.empty(total, np.bool_) if covered else np.full(total, np.nan, object)
+            elif kinds == {"s"}:
+                out = np.full(total, np.nan, dtype=object)
+            else:
+                return None
+            for start, values, _ in pieces:
+                out[start : start + len(values)] = values
+            built[column] = out
+        order = np.argsort(built["t"], kind="stable")
+        stream = np.repeat(np.array(names, dtype=object), lengths)[order]
+        frame: dict[str, Any] = {"stream": pd.array(stream, dtype="str")}
+        for column, out in built.items():
+            ordered = out[order]
+            text = union[column][0][2] == "s"
+            frame[column] = pd.array(ordered, dtype="str") if text else ordered
+        return pd.DataFrame(frame, copy=False)
+
+
+_KINDS: dict[frozenset[type], str] = {
+    frozenset({float}): "f",
+    frozenset({np.float64}): "f",
+    frozenset({float, np.float64}): "f",
+    frozenset({int}): "i",
+    frozenset({np.int64}): "i",
+    frozenset({int, np.int64}): "i",
+    frozenset({bool}): "b",
+    frozenset({np.bool_}): "b",
+    frozenset({bool, np.bool_}): "b",
+    frozenset({str}): "s",
+}
+"""The scalar types of a column's values -> the kind pandas infers for them: float64,
+int64, bool or str (any other mix goes through pandas)."""
+_DTYPES = {"f": np.dtype(np.float64), "i": np.dtype(np.int64), "b": np.dtype(np.bool_)}
+
+
+def _kind(types: frozenset[type]) -> str | None:
+    """The kind of a column holding values of *types*: :data:`_KINDS`, or ``"s"`` for str
+    and its subclasses (a ``StrEnum``, stored as its text), or ``None`` (leave it to pandas)."""
+    kind = _KINDS.get(types)
+    if kind is None and types and all(issubclass(t, str) for t in types):
+        return "s"
+    return kind
 
 
 @dataclass(frozen=True, slots=True)

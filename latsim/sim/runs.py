@@ -117,6 +117,10 @@ def _metadata(cell: Cell, kind: str, **extra: Any) -> dict[str, Any]:
     }
 
 
+WRENCH_TRACE_COLUMNS = ("t_receive", "fx", "fy", "fz", "tx", "ty", "tz", "saturated")
+"""Columns of the ``wrench`` rows (capture time ``t``; docs/traces.md)."""
+
+
 def _finish_trace(
     cell: Cell, times: FloatArray, wrench: FloatArray, saturated: BoolArray
 ) -> pd.DataFrame:
@@ -124,18 +128,15 @@ def _finish_trace(
     rendered frames; the union table."""
     latency = cell.scenario.streams.wrench_s
     if len(times):
-        write = cell.trace.writer(
-            "wrench", ("t_receive", "fx", "fy", "fz", "tx", "ty", "tz", "saturated")
-        )
-        for t, w, flag in zip(times.tolist(), wrench.tolist(), saturated.tolist(), strict=True):
-            write((t, t + latency, *w, flag))
+        # t + latency in numpy: the same IEEE sums as in Python floats
+        columns = [times.tolist(), (times + latency).tolist(), *wrench.T.tolist()]
+        cell.trace.extend("wrench", WRENCH_TRACE_COLUMNS, [*columns, saturated.tolist()])
     sensors = cell.sensors
     frames = sorted(sensors.rendered_frames)
     if frames:
-        write = cell.trace.writer("frame", ("index", "t_receive"))
-        for index in frames:
-            t_capture = sensors.shots[index].t_s
-            write((t_capture, index, t_capture + sensors.camera_latency_s))
+        captured = [sensors.shots[index].t_s for index in frames]
+        received = [t + sensors.camera_latency_s for t in captured]
+        cell.trace.extend("frame", ("index", "t_receive"), [captured, frames, received])
     return cell.trace.to_frame()
 
 
