@@ -1,15 +1,17 @@
-"""The simulated cell: SimPy processes that schedule the plant, its sensors and a device.
+"""The simulated cell: SimPy events that schedule the plant, its sensors and a device.
 
-SimPy processes exist only where something happens: the EGM sample cycle (12 ms), the
+SimPy events exist only where something happens: the EGM sample cycle (12 ms), the
 camera frame instants (60 Hz) and each inference (start -> latency -> chunk arrival, see
-:mod:`latsim.sim.inference`). The F/T sensor's 60 Hz output needs no process: its samples
-are computed as the plant runs and read in one batch whenever an observation is assembled.
+:mod:`latsim.sim.inference`), each a callback on the queue rather than a process
+(:mod:`latsim.sim.events`: the same events in the same order, at less cost). The F/T
+sensor's 60 Hz output needs no event: its samples are computed as the plant runs and read
+in one batch whenever an observation is assembled.
 Simulation time is in integer ticks of 1/3000 s (:mod:`latsim.ticks`), so 4 ms, 12 ms,
 1/60 s and 82 ms are exact and nothing drifts; every time handed to a device, the runtime
 or a trace is in seconds, read through a :class:`~latsim.clock.SimClock`.
 
 The plant (:class:`~latsim.plant.Plant`) is advanced lazily and exactly to whichever
-instant a process needs it, one 4 ms controller cycle at a time. Measurements reach the
+instant an event needs it, one 4 ms controller cycle at a time. Measurements reach the
 workstation only after their stream's observation latency
 (:class:`~latsim.sim.sensors.SimulatedSensors`), stamped with their capture time; camera
 frames are rendered only when an observation uses them.
@@ -24,16 +26,21 @@ parameter: ``simpy.Environment`` runs as fast as it can, ``simpy.rt.RealtimeEnvi
 
 from __future__ import annotations
 
-from collections.abc import Generator
-from typing import Any
-
 import numpy as np
 import simpy
 
 from latsim.chunk import FloatArray
 from latsim.clock import SimClock
 from latsim.plant import ContactSnapshot, Plant, PlantParams
-from latsim.sim.devices import CellPort, Device, RobotView, RunOutcome, spawn_generators
+from latsim.sim.devices import (
+    CellPort,
+    Device,
+    RobotView,
+    RunOutcome,
+    Vec3,
+    spawn_generators,
+)
+from latsim.sim.events import call_again, call_now
 from latsim.sim.realtime import RealtimeMonitor
 from latsim.sim.scenario import Scenario
 from latsim.sim.sensors import BoolArray, SimulatedSensors
@@ -120,6 +127,11 @@ class Cell:
         self.onset_s: float | None = None
         self.outcome: RunOutcome | None = None
         self._done = self.env.event()
+        setup = scenario.setup
+        self._timeout_ticks = ceil_ticks(setup.timeout_s, what="setup.timeout_s")
+        self._dwell_s = setup.seat_dwell_s
+        self._start_tcp = np.array(setup.start_tcp_m)
+        self._next_frame = 0
         self._feedback_write = self.trace.writer("feedback", FEEDBACK_COLUMNS)
         device.attach(
             CellPort(
@@ -133,59 +145,61 @@ class Cell:
             )
         )
 
-    # -- processes -----------------------------------------------------------------------
+    # -- the cell's loops (callbacks on the SimPy queue, see latsim.sim.events) ----------
 
-    def _egm(self) -> Generator[simpy.Event, Any, None]:
-        env, clock, plant, realtime = self.env, self.clock, self.plant, self.realtime
-        timeout_ticks = ceil_ticks(self.scenario.setup.timeout_s, what="setup.timeout_s")
-        dwell = self.scenario.setup.seat_dwell_s
-        start = np.array(self.scenario.setup.start_tcp_m)
-        sensors, device = self.sensors, self.device
-        while True:
-            tick = int(env.now)
-            now = clock.now()
-            if realtime is not None:
-                realtime.cycle(now)
-            plant.advance_to_tick(tick)
-            stop = plant.stop
-            if stop is not None:
-                # the robot stopped at the trip (this advance or an earlier one): the last
-                # feedback is the stopped state, at the trip instant, and the run ends there
-                self._feedback_row(stop.t_s)
-                self._finish(False, stop.t_s, "protective-stop")
+    def _egm_cycle(self, event: simpy.Event) -> None:
+        """One EGM sample cycle: advance the plant, record and send the feedback, take the
+        device's setpoint; then the next cycle, one sample period later."""
+        env, plant, device = self.env, self.plant, self.device
+        tick = int(env.now)
+        now = self.clock.now()
+        if self.realtime is not None:
+            self.realtime.cycle(now)
+        plant.advance_to_tick(tick)
+        stop = plant.stop
+        if stop is not None:
+            # the robot stopped at the trip (this advance or an earlier one): the last
+            # feedback is the stopped state, at the trip instant, and the run ends there
+            self._feedback_row(stop.t_s)
+            self._finish(False, stop.t_s, "protective-stop")
+            return
+        position = plant.position
+        snap = self._feedback_row(now, position)
+        self.sensors.capture_pose(now, position)
+        if self.onset_s is None and (
+            float(np.linalg.norm(np.array(position) - self._start_tcp)) > 0.001
+        ):
+            self.onset_s = now
+        if snap.seated:
+            if self.seated_since is None:
+                self.seated_since = now
+            if now - self.seated_since >= self._dwell_s - 1e-9:
+                self._finish(True, now, "seated")
                 return
-            x, y, z = plant.position
-            snap = self._feedback_row(now)
-            sensors.capture_pose(now, (x, y, z))
-            force = snap.contact_force
-            if self.onset_s is None and float(np.linalg.norm(np.array((x, y, z)) - start)) > 0.001:
-                self.onset_s = now
-            if snap.seated:
-                if self.seated_since is None:
-                    self.seated_since = now
-                if now - self.seated_since >= dwell - 1e-9:
-                    self._finish(True, now, "seated")
-                    return
-            else:
-                self.seated_since = None
-            if tick >= timeout_ticks:
-                self._finish(False, now, "timeout")
-                return
-            view = RobotView(
-                now, (x, y, z), snap.normal_force, force[0], snap.contacts, snap.contact_force
-            )
-            setpoint = device.on_cycle(now, view)
-            if setpoint is not None:
-                plant.set_setpoint(setpoint.tolist())
-            if device.finished:
-                self._finish(bool(plant.seated), now, "operator-done")
-                return
-            yield env.timeout(plant.sample_ticks)
+        else:
+            self.seated_since = None
+        if tick >= self._timeout_ticks:
+            self._finish(False, now, "timeout")
+            return
+        force = snap.contact_force
+        # built as the tuple it is: the named tuple's generated __new__ is a Python call
+        view = tuple.__new__(
+            RobotView, (now, position, snap.normal_force, force[0], snap.contacts, force)
+        )
+        setpoint = device.on_cycle(now, view)
+        if setpoint is not None:
+            plant.set_setpoint(setpoint.tolist())
+        if device.finished:
+            self._finish(bool(plant.seated), now, "operator-done")
+            return
+        call_again(event, plant.sample_ticks, self._egm_cycle)
 
-    def _feedback_row(self, t: float) -> ContactSnapshot:
-        """Record the plant's current state as the ``feedback`` row at *t*; its snapshot."""
+    def _feedback_row(self, t: float, position: Vec3 | None = None) -> ContactSnapshot:
+        """Record the plant's current state as the ``feedback`` row at *t*; its snapshot.
+
+        :param position: the plant's current position, if the caller has read it."""
         plant = self.plant
-        x, y, z = plant.position
+        x, y, z = plant.position if position is None else position
         snap = plant.snapshot
         stud, force = snap.stud_position, snap.contact_force
         self._feedback_write(
@@ -207,16 +221,15 @@ class Cell:
         )
         return snap
 
-    def _camera(self) -> Generator[simpy.Event, Any, None]:
+    def _camera_frames(self, event: simpy.Event) -> None:
         """Camera frame instants (60 Hz on the default cell): the pose each frame is filmed
         from (the plant state of the last controller cycle)."""
-        env, sensors, frame_ticks = self.env, self.sensors, self.plant.frame_ticks
-        next_frame = 0
-        while True:
-            if next_frame > env.now:
-                yield env.timeout(next_frame - int(env.now))
-            sensors.capture_frame(next_frame)
-            next_frame += frame_ticks
+        env, next_frame = self.env, self._next_frame
+        while next_frame <= env.now:
+            self.sensors.capture_frame(next_frame)
+            next_frame += self.plant.frame_ticks
+        self._next_frame = next_frame
+        call_again(event, next_frame - int(env.now), self._camera_frames)
 
     def _finish(self, success: bool, now: float, reason: str) -> None:
         completion = self.seated_since if success else None
@@ -229,8 +242,8 @@ class Cell:
         timeout; return how."""
         if self.render_camera:
             # without the camera no frame is ever consumed: no frame instants to record
-            self.env.process(self._camera())
-        self.env.process(self._egm())
+            call_now(self.env, self._camera_frames)
+        call_now(self.env, self._egm_cycle)
         if self.realtime is not None:
             self.realtime.start()
         self.env.run(until=self._done)

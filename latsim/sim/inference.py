@@ -1,25 +1,22 @@
 """Closed-loop policy execution in the simulated cell: the runtime plus simulated inference.
 
 :class:`ExecutorDevice` answers EGM with a :class:`~latsim.runtime.Runtime` (observation,
-executor, trace) and turns every inference request into a SimPy process: the policy
-really runs on the observation at once, and its chunk arrives after a latency drawn from
-the scenario's latency model (plus, optionally, the measured compute time), rounded up to
-the next tick.
+executor, trace) and turns every inference request into two SimPy events (its start, at
+once, and its chunk's arrival; callbacks, :mod:`latsim.sim.events`): the policy really
+runs on the observation at its start, and its chunk arrives after a latency drawn from the
+scenario's latency model (plus, optionally, the measured compute time), rounded up to the
+next tick.
 """
 
 from __future__ import annotations
-
-from collections.abc import Generator
-from typing import Any
-
-import simpy
 
 from latsim.chunk import FloatArray
 from latsim.clock import Clock, WallClock
 from latsim.execution import ExecutorBase
 from latsim.policy import Policy
-from latsim.runtime import InferenceRequest, Runtime
+from latsim.runtime import InferenceRequest, InferenceResult, Runtime
 from latsim.sim.devices import CellPort, RobotView
+from latsim.sim.events import call_later, call_now
 from latsim.sim.latency import LatencyModel
 from latsim.ticks import ceil_ticks
 
@@ -88,10 +85,12 @@ class ExecutorDevice:
         return None if target is None else target[:3]
 
     def _start(self, request: InferenceRequest) -> None:
+        # where a process per inference would start (its URGENT Initialize, at now)
         assert self._port is not None
-        self._port.env.process(self._inference(request))
+        call_now(self._port.env, lambda _: self._infer(request))
 
-    def _inference(self, request: InferenceRequest) -> Generator[simpy.Event, Any, None]:
+    def _infer(self, request: InferenceRequest) -> None:
+        """Run the policy now; its chunk arrives after the drawn latency."""
         port, runtime = self._port, self.runtime
         assert port is not None
         result = runtime.infer(request)
@@ -102,7 +101,11 @@ class ExecutorDevice:
         start_tick = int(env.now)
         finish = ceil_ticks(request.t_request + latency, what="inference finish")
         delay = max(finish - start_tick, 0)
-        yield env.timeout(delay)
+        call_later(env, delay, lambda _: self._arrive(request, result, latency))
+
+    def _arrive(self, request: InferenceRequest, result: InferenceResult, latency: float) -> None:
+        port, runtime = self._port, self.runtime
+        assert port is not None
         following = runtime.on_chunk(
             request,
             result,
