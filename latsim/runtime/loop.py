@@ -197,7 +197,8 @@ class Runtime:
         self._inference_row: RowWriter | None = None
         self._chunk_row: RowWriter | None = None
         self._fed_until = -np.inf
-        if executor.wants_feedback and FEEDBACK_STREAM not in self._buffers:
+        self._wants_feedback = bool(executor.wants_feedback)  # a class constant
+        if self._wants_feedback and FEEDBACK_STREAM not in self._buffers:
             raise ConfigError(
                 f"Runtime: strategy {executor.strategy!r} needs robot feedback, but the "
                 f"layout has no {FEEDBACK_STREAM!r} stream (streams {sorted(self._buffers)})"
@@ -226,16 +227,21 @@ class Runtime:
         delivered a measurement (before that no observation could be assembled).
         """
         executor = self._executor
-        if executor.wants_feedback:
+        if self._wants_feedback:
             self._forward_feedback(now)
-        request = self._request_if_wanted(now)
+        request = None  # _request_if_wanted, inline: this runs every cycle
+        if (self._ready or self._streams_ready(now)) and executor.wants_inference(now):
+            request = self._observe(now)
         command = executor.command(now)
         # the row record_command writes with the extras sampled_at and in_flight, as a tuple
         write = self._command_row
         if write is None:
             write = self._command_row = self._trace.writer("command", COMMAND_COLUMNS)
         target, sampled_at = command.target, command.sampled_at
-        x, y, z = (np.nan, np.nan, np.nan) if target is None else target[:3].tolist()
+        if target is None:
+            x = y = z = np.nan
+        else:
+            x, y, z = target[:3].tolist()
         write(
             (
                 float(now),
@@ -248,7 +254,8 @@ class Runtime:
                 executor.inference_in_flight,
             )
         )
-        return Cycle(command, request)
+        # the named tuple built as the tuple it is (its generated __new__ is a Python call)
+        return tuple.__new__(Cycle, (command, request))
 
     def infer(self, request: InferenceRequest) -> InferenceResult:
         """Run the policy on *request*'s observation and time it on the runtime's clock."""
