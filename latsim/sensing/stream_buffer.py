@@ -20,6 +20,8 @@ answering from the wrong sample.
 from __future__ import annotations
 
 import math
+import operator
+from itertools import islice
 from typing import Any, final
 
 import numpy as np
@@ -246,20 +248,24 @@ class StreamBuffer:
 
     def _plain_rows_ok(self, t: list[Any], r: list[Any], v: list[Any]) -> bool:
         """Whether small lists of numbers are valid rows (False: let numpy check them, and
-        say what is wrong)."""
-        n, dim, isfinite = len(t), self._dim, math.isfinite
+        say what is wrong). Checked with builtins over whole lists, not a loop per row."""
+        n, isfinite = len(t), math.isfinite
         if n > self._PLAIN_ROWS or len(r) != n or len(v) != n:
             return False
-        last = self._last_time
+        if n == 0:
+            return True
         try:
-            for i in range(n):
-                tc, tr, row = t[i], r[i], v[i]
-                # a sum is finite only if every term is (inf - inf is nan)
-                if not (tc > last and tr >= tc and isfinite(tr) and isfinite(tc)):
-                    return False
-                if len(row) != dim or not isfinite(sum(row)):
-                    return False
-                last = tc
+            # strictly increasing capture times after the last sample, receive >= capture
+            if not (t[0] > self._last_time and all(map(operator.lt, t, islice(t, 1, None)))):
+                return False
+            if not all(map(operator.ge, r, t)):
+                return False
+            # a sum is finite only if every term is (inf - inf is nan); one that overflows
+            # is left to numpy, which accepts it
+            if not (isfinite(sum(t)) and isfinite(sum(r))):
+                return False
+            if set(map(len, v)) != {self._dim} or not isfinite(sum(map(sum, v))):
+                return False
         except TypeError:
             return False
         return True

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 import simpy
+from simpy.events import NORMAL
 
 from latsim.chunk import FloatArray
 from latsim.clock import SimClock
@@ -40,7 +41,7 @@ from latsim.sim.devices import (
     Vec3,
     spawn_generators,
 )
-from latsim.sim.events import call_again, call_now
+from latsim.sim.events import Callback, call_again, call_now
 from latsim.sim.realtime import RealtimeMonitor
 from latsim.sim.scenario import Scenario
 from latsim.sim.sensors import BoolArray, SimulatedSensors
@@ -147,52 +148,62 @@ class Cell:
 
     # -- the cell's loops (callbacks on the SimPy queue, see latsim.sim.events) ----------
 
-    def _egm_cycle(self, event: simpy.Event) -> None:
-        """One EGM sample cycle: advance the plant, record and send the feedback, take the
-        device's setpoint; then the next cycle, one sample period later."""
-        env, plant, device = self.env, self.plant, self.device
-        tick = int(env.now)
-        now = self.clock.now()
-        if self.realtime is not None:
-            self.realtime.cycle(now)
-        plant.advance_to_tick(tick)
-        stop = plant.stop
-        if stop is not None:
-            # the robot stopped at the trip (this advance or an earlier one): the last
-            # feedback is the stopped state, at the trip instant, and the run ends there
-            self._feedback_row(stop.t_s)
-            self._finish(False, stop.t_s, "protective-stop")
-            return
-        position = plant.position
-        snap = self._feedback_row(now, position)
-        self.sensors.capture_pose(now, position)
-        if self.onset_s is None and (
-            float(np.linalg.norm(np.array(position) - self._start_tcp)) > 0.001
-        ):
-            self.onset_s = now
-        if snap.seated:
-            if self.seated_since is None:
-                self.seated_since = now
-            if now - self.seated_since >= self._dwell_s - 1e-9:
-                self._finish(True, now, "seated")
+    def _egm_loop(self) -> Callback:
+        """The EGM sample cycle, as the callback of one event rescheduled every sample
+        period: advance the plant, record and send the feedback, take the device's
+        setpoint. A closure over what stays the same for the run (the cycle runs 83 times
+        a simulated second)."""
+        env, clock, plant, realtime = self.env, self.clock, self.plant, self.realtime
+        sensors, device, feedback_row = self.sensors, self.device, self._feedback_row
+        timeout_ticks, dwell = self._timeout_ticks, self._dwell_s
+        start = self._start_tcp
+        schedule = env.schedule
+
+        def cycle(event: simpy.Event) -> None:
+            tick = int(env.now)
+            now = clock.now()
+            if realtime is not None:
+                realtime.cycle(now)
+            plant.advance_to_tick(tick)
+            stop = plant.stop
+            if stop is not None:
+                # the robot stopped at the trip (this advance or an earlier one): the last
+                # feedback is the stopped state, at the trip instant, and the run ends there
+                feedback_row(stop.t_s)
+                self._finish(False, stop.t_s, "protective-stop")
                 return
-        else:
-            self.seated_since = None
-        if tick >= self._timeout_ticks:
-            self._finish(False, now, "timeout")
-            return
-        force = snap.contact_force
-        # built as the tuple it is: the named tuple's generated __new__ is a Python call
-        view = tuple.__new__(
-            RobotView, (now, position, snap.normal_force, force[0], snap.contacts, force)
-        )
-        setpoint = device.on_cycle(now, view)
-        if setpoint is not None:
-            plant.set_setpoint(setpoint.tolist())
-        if device.finished:
-            self._finish(bool(plant.seated), now, "operator-done")
-            return
-        call_again(event, plant.sample_ticks, self._egm_cycle)
+            position = plant.position
+            snap = feedback_row(now, position)
+            sensors.capture_pose(now, position)
+            if self.onset_s is None and (float(np.linalg.norm(np.array(position) - start)) > 0.001):
+                self.onset_s = now
+            if snap.seated:
+                if self.seated_since is None:
+                    self.seated_since = now
+                if now - self.seated_since >= dwell - 1e-9:
+                    self._finish(True, now, "seated")
+                    return
+            else:
+                self.seated_since = None
+            if tick >= timeout_ticks:
+                self._finish(False, now, "timeout")
+                return
+            force = snap.contact_force
+            # built as the tuple it is: the named tuple's generated __new__ is a Python call
+            view = tuple.__new__(
+                RobotView, (now, position, snap.normal_force, force[0], snap.contacts, force)
+            )
+            setpoint = device.on_cycle(now, view)
+            if setpoint is not None:
+                plant.set_setpoint(setpoint.tolist())
+            if device.finished:
+                self._finish(bool(plant.seated), now, "operator-done")
+                return
+            # call_again(event, plant.sample_ticks, cycle), inline: every cycle
+            event.callbacks = [cycle]
+            schedule(event, NORMAL, plant.sample_ticks)
+
+        return cycle
 
     def _feedback_row(self, t: float, position: Vec3 | None = None) -> ContactSnapshot:
         """Record the plant's current state as the ``feedback`` row at *t*; its snapshot.
@@ -243,7 +254,7 @@ class Cell:
         if self.render_camera:
             # without the camera no frame is ever consumed: no frame instants to record
             call_now(self.env, self._camera_frames)
-        call_now(self.env, self._egm_cycle)
+        call_now(self.env, self._egm_loop())
         if self.realtime is not None:
             self.realtime.start()
         self.env.run(until=self._done)

@@ -24,9 +24,11 @@ plus latency), and a frame within 1e-9 frame periods.
 from __future__ import annotations
 
 import math
+import operator
 from collections import deque
 from collections.abc import Mapping
 from functools import partial
+from itertools import repeat
 
 import numpy as np
 import numpy.typing as npt
@@ -116,8 +118,10 @@ class SimulatedSensors:
             last += 1
         if last > first:
             captured = times[first:last]
-            rows = [tcp + TOOL_QUATERNION for tcp in self.pose_values[first:last]]
-            buffer.extend(captured, [t + latency for t in captured], rows)
+            # map over builtins, not comprehensions: the same sums and tuples, fewer steps
+            received = list(map(operator.add, captured, repeat(latency)))
+            rows = list(map(operator.add, self.pose_values[first:last], repeat(TOOL_QUATERNION)))
+            buffer.extend(captured, received, rows)
             self._poses_sent = last
 
     def _receive_wrenches(self, now: float, buffer: StreamBuffer) -> None:
@@ -125,24 +129,25 @@ class SimulatedSensors:
         pending = self._wrench_pending
         if samples:
             latency = self.wrench_s
-            for sample in samples:
-                pending.append((sample.t_capture + latency, sample.t_capture, sample.wrench))
-            self._ft_read_until = samples[-1].t_capture
-        limit = now + _RECEIVED_TOLERANCE_S
-        received = []
-        while pending and pending[0][0] <= limit:
-            received.append(pending.popleft())
-        if received:
             # plain float subtraction: the same IEEE numbers as numpy's, fewer calls
             g0, g1, g2, g3, g4, g5 = self._gravity
-            buffer.extend(
-                [t_capture for _, t_capture, _ in received],
-                [t_receive for t_receive, _, _ in received],
-                [
-                    (w[0] - g0, w[1] - g1, w[2] - g2, w[3] - g3, w[4] - g4, w[5] - g5)
-                    for _, _, w in received
-                ],
+            for sample in samples:
+                t, w = sample.t_capture, sample.wrench
+                compensated = (w[0] - g0, w[1] - g1, w[2] - g2, w[3] - g3, w[4] - g4, w[5] - g5)
+                pending.append((t + latency, t, compensated))
+            self._ft_read_until = samples[-1].t_capture
+        limit = now + _RECEIVED_TOLERANCE_S
+        count = 0
+        for delivery, _, _ in pending:
+            if not delivery <= limit:
+                break
+            count += 1
+        if count:
+            received = [pending.popleft() for _ in range(count)]
+            t_receive, t_capture, wrenches = (
+                list(column) for column in zip(*received, strict=True)
             )
+            buffer.extend(t_capture, t_receive, wrenches)
 
     def latest_frame_index(self, now: float) -> int | None:
         """The newest frame received by *now* (captured at or before now - camera latency)."""

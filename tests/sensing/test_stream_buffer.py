@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -321,3 +322,71 @@ class BufferModel(RuleBasedStateMachine):
 
 TestBufferModel = BufferModel.TestCase
 TestBufferModel.settings = settings(max_examples=60, stateful_step_count=40, deadline=None)
+
+
+def _plain_rows_ok_reference(
+    buffer: StreamBuffer, t: list[Any], r: list[Any], v: list[Any]
+) -> bool:
+    """extend's plain-Python row check as a loop per row (before issue 14)."""
+    n, dim, isfinite = len(t), buffer.dim, math.isfinite
+    if n > StreamBuffer._PLAIN_ROWS or len(r) != n or len(v) != n:
+        return False
+    last = buffer._last_time
+    try:
+        for i in range(n):
+            tc, tr, row = t[i], r[i], v[i]
+            if not (tc > last and tr >= tc and isfinite(tr) and isfinite(tc)):
+                return False
+            if len(row) != dim or not isfinite(sum(row)):
+                return False
+            last = tc
+    except TypeError:
+        return False
+    return True
+
+
+_NUMBER = st.one_of(
+    st.floats(-2.0, 2.0),
+    st.sampled_from([math.nan, math.inf, -math.inf, 1e308, 0.0, -0.0]),
+    st.integers(-2, 2),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    times=st.lists(st.floats(-2.0, 2.0), max_size=5, unique=True).map(sorted),
+    delays=st.lists(st.floats(0.0, 1.0), min_size=5, max_size=5),
+    values=st.lists(st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0)), min_size=5, max_size=5),
+    last=st.sampled_from([-math.inf, -1.0, 0.0]),
+    row=st.integers(0, 4),
+    change=st.sampled_from(["none", "t", "r", "v", "v-row", "swap"]),
+    bad=_NUMBER,
+)
+def test_the_plain_row_check_is_the_per_row_loop(
+    times: list[float],
+    delays: list[float],
+    values: list[tuple[float, float]],
+    last: float,
+    row: int,
+    change: str,
+    bad: Any,
+) -> None:
+    buffer = StreamBuffer("s", 2)
+    buffer._last_time = last
+    n = len(times)
+    t: list[Any] = list(times)
+    r: list[Any] = [x + d for x, d in zip(times, delays, strict=False)]
+    v: list[Any] = [list(p) for p in values[:n]]
+    if n:  # one value (or row) changed: anything the check must catch, or must not
+        i = row % n
+        if change == "t":
+            t[i] = bad
+        elif change == "r":
+            r[i] = bad
+        elif change == "v":
+            v[i][1] = bad
+        elif change == "v-row":
+            v[i] = [bad] if isinstance(bad, int) else "ab"
+        elif change == "swap" and n > 1:
+            t[0], t[-1] = t[-1], t[0]
+    assert buffer._plain_rows_ok(t, r, v) == _plain_rows_ok_reference(buffer, t, r, v)
