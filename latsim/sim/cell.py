@@ -41,7 +41,7 @@ from latsim.sim.devices import (
     Vec3,
     spawn_generators,
 )
-from latsim.sim.events import Callback, call_again, call_now
+from latsim.sim.events import Callback, call_now
 from latsim.sim.realtime import RealtimeMonitor
 from latsim.sim.scenario import Scenario
 from latsim.sim.sensors import BoolArray, SimulatedSensors
@@ -132,7 +132,6 @@ class Cell:
         self._timeout_ticks = ceil_ticks(setup.timeout_s, what="setup.timeout_s")
         self._dwell_s = setup.seat_dwell_s
         self._start_tcp = np.array(setup.start_tcp_m)
-        self._next_frame = 0
         self._feedback_write = self.trace.writer("feedback", FEEDBACK_COLUMNS)
         device.attach(
             CellPort(
@@ -232,15 +231,24 @@ class Cell:
         )
         return snap
 
-    def _camera_frames(self, event: simpy.Event) -> None:
-        """Camera frame instants (60 Hz on the default cell): the pose each frame is filmed
-        from (the plant state of the last controller cycle)."""
-        env, next_frame = self.env, self._next_frame
-        while next_frame <= env.now:
-            self.sensors.capture_frame(next_frame)
-            next_frame += self.plant.frame_ticks
-        self._next_frame = next_frame
-        call_again(event, next_frame - int(env.now), self._camera_frames)
+    def _camera_loop(self) -> Callback:
+        """Camera frame instants (60 Hz on the default cell), as the callback of one event
+        rescheduled at every frame instant: the pose each frame is filmed from (the plant
+        state of the last controller cycle)."""
+        env, capture, frame_ticks = self.env, self.sensors.capture_frame, self.plant.frame_ticks
+        schedule = env.schedule
+        next_frame = 0
+
+        def frames(event: simpy.Event) -> None:
+            nonlocal next_frame
+            while next_frame <= env.now:
+                capture(next_frame)
+                next_frame += frame_ticks
+            # call_again(event, next_frame - int(env.now), frames), inline: 60 times a second
+            event.callbacks = [frames]
+            schedule(event, NORMAL, next_frame - int(env.now))
+
+        return frames
 
     def _finish(self, success: bool, now: float, reason: str) -> None:
         completion = self.seated_since if success else None
@@ -253,7 +261,7 @@ class Cell:
         timeout; return how."""
         if self.render_camera:
             # without the camera no frame is ever consumed: no frame instants to record
-            call_now(self.env, self._camera_frames)
+            call_now(self.env, self._camera_loop())
         call_now(self.env, self._egm_loop())
         if self.realtime is not None:
             self.realtime.start()
