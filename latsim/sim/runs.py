@@ -31,7 +31,6 @@ from latsim.geometry import project_pose9
 from latsim.plant import TOOL_QUATERNION
 from latsim.policy import Policy
 from latsim.provenance import KEY_LENGTH, code_version, differences
-from latsim.runtime import record_command
 from latsim.sensing import grid_times
 from latsim.sim.cell import Cell
 from latsim.sim.devices import CellPort, RobotView, RunOutcome, spawn_generators
@@ -42,7 +41,11 @@ from latsim.sim.realtime import RealtimeMonitor, RealtimeReport, realtime_enviro
 from latsim.sim.scenario import Scenario
 from latsim.sim.sensors import BoolArray
 from latsim.teleop import TeleopMapping
-from latsim.trace import TraceRecorder, write_trace
+from latsim.trace import RowWriter, write_trace
+
+TELEOP_COMMAND_COLUMNS = ("x", "y", "z", "hold", "reason", "phase")
+"""Columns of a demonstration's ``command`` rows (:func:`~latsim.runtime.record_command`
+with the extra ``phase``, the simulated operator's)."""
 
 
 class TeleopDevice:
@@ -53,28 +56,41 @@ class TeleopDevice:
         self.mapping = TeleopMapping(beta=operator.params.translation_scale)
         self._start = np.eye(4)
         self._start[:3, 3] = start
-        self._trace: TraceRecorder | None = None
+        self._command_row: RowWriter | None = None
 
     @property
     def finished(self) -> bool:
         return self.operator.done
 
     def attach(self, port: CellPort) -> None:
-        self._trace = port.trace
+        self._command_row = port.trace.writer("command", TELEOP_COMMAND_COLUMNS)
 
     def on_cycle(self, now: float, view: RobotView) -> FloatArray | None:
-        assert self._trace is not None, "TeleopDevice.on_cycle before attach"
+        write = self._command_row
+        assert write is not None, "TeleopDevice.on_cycle before attach"
         seen = OperatorView(now, view.tcp, view.contacts > 0, view.contact_force)
         sample = self.operator.sample(now, seen)
         held = self.mapping.last_target
         target = self.mapping.update(
             sample.controller_pose, sample.trigger, self._start if held is None else held
         )
-        position = None if target is None else target[:3, 3]
-        reason = "clutch-released" if position is None else "teleop"
-        record_command(
-            self._trace, now, position, position is None, reason, phase=str(self.operator.phase)
-        )
+        # the row record_command(trace, now, position, ..., phase=...) writes, as a tuple
+        if target is None:
+            write(
+                (
+                    float(now),
+                    np.nan,
+                    np.nan,
+                    np.nan,
+                    True,
+                    "clutch-released",
+                    str(self.operator.phase),
+                )
+            )
+            return None
+        position = target[:3, 3]
+        x, y, z = position.tolist()
+        write((float(now), x, y, z, False, "teleop", str(self.operator.phase)))
         return position
 
 
