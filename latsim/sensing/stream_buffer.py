@@ -20,6 +20,8 @@ answering from the wrong sample.
 from __future__ import annotations
 
 import math
+import operator
+from itertools import islice
 from typing import Any, final
 
 import numpy as np
@@ -246,20 +248,24 @@ class StreamBuffer:
 
     def _plain_rows_ok(self, t: list[Any], r: list[Any], v: list[Any]) -> bool:
         """Whether small lists of numbers are valid rows (False: let numpy check them, and
-        say what is wrong)."""
-        n, dim, isfinite = len(t), self._dim, math.isfinite
+        say what is wrong). Checked with builtins over whole lists, not a loop per row."""
+        n, isfinite = len(t), math.isfinite
         if n > self._PLAIN_ROWS or len(r) != n or len(v) != n:
             return False
-        last = self._last_time
+        if n == 0:
+            return True
         try:
-            for i in range(n):
-                tc, tr, row = t[i], r[i], v[i]
-                # a sum is finite only if every term is (inf - inf is nan)
-                if not (tc > last and tr >= tc and isfinite(tr) and isfinite(tc)):
-                    return False
-                if len(row) != dim or not isfinite(sum(row)):
-                    return False
-                last = tc
+            # strictly increasing capture times after the last sample, receive >= capture
+            if not (t[0] > self._last_time and all(map(operator.lt, t, islice(t, 1, None)))):
+                return False
+            if not all(map(operator.ge, r, t)):
+                return False
+            # a sum is finite only if every term is (inf - inf is nan); one that overflows
+            # is left to numpy, which accepts it
+            if not (isfinite(sum(t)) and isfinite(sum(r))):
+                return False
+            if set(map(len, v)) != {self._dim} or not isfinite(sum(map(sum, v))):
+                return False
         except TypeError:
             return False
         return True
@@ -403,6 +409,28 @@ class StreamBuffer:
         """
         position = self.position_at_or_before(t)
         return None if position < 0 else self.measurement(position)
+
+    def row_at_or_before(self, t: float) -> tuple[float, FloatArray] | None:
+        """The capture time and value of the newest sample captured at or before *t* in a
+        vector stream, or ``None`` if there is none: :meth:`latest_at_or_before` without a
+        :class:`Measurement` or a copy. The value is a read-only view of the buffer's
+        storage; a stored row is never written again, so the view keeps its values.
+
+        :raises DataError: a frame stream, or that sample was discarded (``keep_last``).
+        """
+        values = self._v
+        if values is None:
+            self._vector_storage()  # raises, naming the stream
+        assert values is not None
+        stop = self._stop
+        if t >= self._last_time and stop > self._start:
+            i = stop - 1  # the newest sample: the common query, no search needed
+        else:
+            position = self.position_at_or_before(t)
+            if position < 0:
+                return None
+            i = self._start + position
+        return float(self._t[i]), _readonly(values[i])
 
     def position_at_or_before(self, t: float) -> int:
         """Position (0 = oldest retained) of the newest sample at or before *t*, -1 if none."""
