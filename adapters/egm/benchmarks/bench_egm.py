@@ -8,7 +8,15 @@ stand-in for the k-NN's BLAS). The worker is started, and its start-up timed, be
 controller sends. For each sample rate it prints the p50 / p99 / max
 of the runner's datagram-to-reply time (``reply.service_s``: from just after ``recvfrom`` of
 the newest EgmRobot to just after ``sendto``), and the missed cycles: EgmRobot the runner did
-not answer (superseded in a drain) plus controller samples that found no reply.
+not answer (superseded in a drain) plus controller samples that found no reply, and those
+misses by cause (:mod:`latsim_egm.misses`, from the kernel's arrival stamps): *runner* (no
+reply within one period of the EgmRobot's send: what a real IRC5's hardware clock would
+count) and *controller* (the reply was in time, but the virtual controller, a sleeping
+Python process, sent late and read the next sample before it arrived). The virtual
+controller's own jitter is reported beside them (EgmRobot sent > 1 ms late, samples skipped
+after oversleeping a whole period, the worst send lateness), and the runner's side
+(replies whose EgmRobot waited > 1 ms in the runner's socket: the runner was descheduled or
+busy; the longest wait).
 
 Target (issue 12): p99 under 0.5 ms and no missed cycle at 4 ms, on a quiet machine.
 
@@ -133,14 +141,42 @@ def bench(
     table = result.table
     service = table[table["stream"] == "reply"]["service_s"].to_numpy(dtype=float) * 1e3
     meta = result.metadata
-    no_reply = re.search(r"samples_without_reply=(\d+)", out or "")
-    without = int(no_reply.group(1)) if no_reply else -1
+    vc = controller_stats(out or "")
     p50, p99, worst = np.nanpercentile(service, [50, 99, 100])
+    waited = table[table["stream"] == "reply"]["waited_s"].to_numpy(dtype=float) * 1e3
+    stamped = bool(np.isfinite(waited).any())
+    queued = int(np.sum(waited > 1.0)) if stamped else -1
+    longest = f"{np.nanmax(waited):.2f}" if stamped else "n/a"
     return (
         f"| {rate_ms:g} ms | {duration_s:g} s | {len(service)} | {p50:.3f} | {p99:.3f} | "
-        f"{worst:.3f} | {meta['superseded']} | {without} | {meta['inferences']} |",
+        f"{worst:.3f} | {meta['superseded']} | {vc['samples_without_reply']} | "
+        f"{vc['runner_misses']} | {vc['controller_misses']} | {vc['late_sends']} | "
+        f"{vc['skipped_samples']} | {vc['max_send_lateness_s'] * 1e3:.2f} | {queued} | "
+        f"{longest} | {meta['inferences']} |",
         startup,
     )
+
+
+CONTROLLER_STATS = (
+    "samples_without_reply",
+    "runner_misses",
+    "controller_misses",
+    "late_sends",
+    "skipped_samples",
+    "max_send_lateness_s",
+)
+
+
+def controller_stats(out: str) -> dict[str, float]:
+    """The counters the virtual controller printed (``VirtualControllerStats`` repr); -1
+    for any missing."""
+    found: dict[str, float] = {}
+    for name in CONTROLLER_STATS:
+        match = re.search(rf"\b{name}=([-+0-9.e]+)", out)
+        found[name] = float(match.group(1)) if match else -1.0
+        if name != "max_send_lateness_s":
+            found[name] = int(found[name])
+    return found
 
 
 def feedforward_lag(scenario_path: Path, feedforward: bool) -> dict[str, object]:
@@ -208,8 +244,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.skip_reply:
         lines = [
             "| sample rate | duration | replies | p50 ms | p99 ms | max ms | superseded | "
-            "samples without reply | inferences |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "samples without reply | runner misses | controller misses | VC late sends | "
+            "VC skipped | VC max lateness ms | runner waits > 1 ms | runner max wait ms | "
+            "inferences |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         worker = args.inference_worker
         collector = "automatic" if args.automatic_gc else "between cycles"
@@ -247,7 +285,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "time; the virtual controller in a "
                 "subprocess on loopback. Times: just after `recvfrom` of the newest EgmRobot "
                 "to just after `sendto` of its reply. Missed cycles: EgmRobot superseded in "
-                "a drain (not answered) and controller samples that found no reply.  \n"
+                "a drain (not answered) and controller samples that found no reply; by cause: "
+                "*runner* (no reply within one period of the EgmRobot's send, what a "
+                "hardware-clocked IRC5 would count) and *controller* (the reply was in time "
+                "but the virtual controller sent late and read the next sample first). VC: "
+                "EgmRobot sent > 1 ms late, samples skipped after oversleeping a period, "
+                "worst send lateness. Runner waits: EgmRobot that waited > 1 ms in the "
+                "runner's socket (kernel stamp to `recvfrom`), and the longest.  \n"
                 "Target (issue 12): p99 under 0.5 ms and no missed cycle at 4 ms."
                 + (
                     "  \n**Smoke run** (shorter than the issue's 60 s, and the load average "

@@ -32,7 +32,9 @@ Times: the runner's clock is shifted so that the run starts at 0 (the trace's co
 session ``tm`` is then ms since the start. The trace uses latsim's format (``docs/traces.md``)
 with the streams ``feedback``, ``wrench``, ``command``, ``inference``, ``chunk`` (as in the
 simulation) plus ``reply`` (what was sent, the safety reason, the datagram-to-reply time) and
-``fault`` (watchdog and force faults).
+``fault`` (watchdog and force faults). ``reply.datagrams`` is how many datagrams the poll
+drained (more than one: the runner fell behind) and ``reply.waited_s`` the longest any of
+them waited in the socket before ``recvfrom`` (kernel stamp, Linux; NaN elsewhere).
 """
 
 from __future__ import annotations
@@ -462,6 +464,8 @@ class EgmRunner:
                 safety=decision.reason,
                 sent=sent,
                 service_s=service_s,
+                datagrams=poll.datagrams,
+                waited_s=poll.waited_s,
                 speed_ref=math.nan if speed is None else math.hypot(*speed.linear),
             )
             collector.after_reply()

@@ -15,6 +15,11 @@ every cycle until one passes without a reply. The invariants are: at most one re
 EgmRobot, exactly one per poll with new feedback, to the newest, at its sender's address;
 ``replies + superseded == accepted``.
 
+On Linux the socket asks the kernel to stamp each datagram's arrival (``SO_TIMESTAMPNS``),
+so a poll also says how long its datagrams waited in the socket before ``recvfrom``
+(:attr:`Poll.waited_s`): a long wait means the runner was descheduled or busy, not that the
+controller sent late.
+
 Real sockets, no threads. The session stays sans-IO; this module owns the socket and reads
 the time from an injected :class:`~latsim.clock.Clock` (one reading per datagram).
 """
@@ -22,8 +27,11 @@ the time from an injected :class:`~latsim.clock.Clock` (one reading per datagram
 from __future__ import annotations
 
 import errno
+import math
 import select
 import socket
+import struct
+import sys
 import time
 from dataclasses import dataclass
 
@@ -33,6 +41,11 @@ from latsim.errors import ConfigError
 from latsim_egm.session import EgmSession, Feedback, Malformed, Reply, Stale
 
 Address = tuple[str, int]
+
+# Linux's SO_TIMESTAMPNS / SCM_TIMESTAMPNS (the socket module does not export them)
+_SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct("@qq")
+_CMSG_SPACE = socket.CMSG_SPACE(16)
 
 MAX_DATAGRAM = 65535
 """Receive buffer per datagram: a full RW7 EgmRobot with 40 RAPID dnums is about 1 kB
@@ -63,6 +76,8 @@ class Poll:
     :param read_perf: ``time.perf_counter()`` just after ``recvfrom`` returned the newest
         feedback, before it was decoded (0.0 if none): the start of the datagram-to-reply
         time.
+    :param waited_s: the longest any datagram of this poll waited in the socket, from the
+        kernel's arrival stamp to its ``recvfrom`` (wall s; NaN without kernel stamps).
     """
 
     feedback: Feedback | None
@@ -71,6 +86,7 @@ class Poll:
     superseded: int
     received_at: float | None
     read_perf: float = 0.0
+    waited_s: float = math.nan
 
 
 class EgmServer:
@@ -91,6 +107,14 @@ class EgmServer:
             self._sock.close()
             raise ConfigError(f"--listen {listen[0]}:{listen[1]}: cannot bind: {exc}") from exc
         self._sock.setblocking(False)
+        self.stamped = False
+        """The kernel stamps arrivals (Linux): :attr:`Poll.waited_s` is measured."""
+        if sys.platform.startswith("linux"):
+            try:
+                self._sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+                self.stamped = True
+            except OSError:
+                pass
         self.superseded = 0
         """New feedback messages drained behind a newer one and not answered."""
         self.send_errors = 0
@@ -124,9 +148,20 @@ class EgmServer:
         count = superseded = 0
         first: float | None = None
         read_perf = 0.0
+        waited = math.nan
+        stamped = self.stamped
         while True:
             try:
-                data, addr = sock.recvfrom(MAX_DATAGRAM)
+                if stamped:
+                    data, ancillary, _, addr = sock.recvmsg(MAX_DATAGRAM, _CMSG_SPACE)
+                    for level, kind, payload in ancillary:
+                        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS:
+                            sec, nsec = _TIMESPEC.unpack_from(payload)
+                            age = time.time() - (sec + nsec * 1e-9)
+                            if not age <= waited:
+                                waited = age
+                else:
+                    data, addr = sock.recvfrom(MAX_DATAGRAM)
             except BlockingIOError:
                 break
             except OSError as exc:
@@ -146,7 +181,15 @@ class EgmServer:
                 newest, sender = event, (str(addr[0]), int(addr[1]))
                 read_perf = read  # before decoding: the decode is part of the service time
         self.superseded += superseded
-        return Poll(newest, sender, count, superseded, first, read_perf)
+        return Poll(
+            newest,
+            sender,
+            count,
+            superseded,
+            first,
+            read_perf,
+            waited if math.isnan(waited) else max(0.0, waited),
+        )
 
     def retime(self, clock: Clock) -> None:
         """Stamp datagrams with *clock* from now on (the runner's run-relative clock)."""

@@ -19,7 +19,18 @@ period (``--sample-rate-ms``, 12 ms by default, a whole number of 4 ms controlle
 
 It then sleeps until the next sample on its :class:`~latsim.clock.Clock` (a
 :class:`~latsim.clock.ScaledWallClock` shared with the runner lets a test run faster than
-real time, with real sockets and threads).
+real time, with real sockets and threads). Sample *k* is due at ``start + k * period``
+(deadlines, no drift); a wake-up a whole period or more late skips the samples it slept
+through (counted in ``skipped_samples``) instead of sending them back to back: a real
+controller's hardware clock never sends a catch-up pair, and a pair would make the sensor
+supersede one of them.
+
+Its own timing is measured, not hidden: ``late_sends`` / ``max_send_lateness_s`` (EgmRobot
+sent more than :data:`LATE_SEND_S` after its due time), and every sample is classified
+(:mod:`latsim_egm.misses`, from the kernel's receive timestamps of the replies on Linux)
+as answered, a ``runner_misses`` (no reply within a period of the send) or a
+``controller_misses`` (the reply was in time but this process read the next sample before
+it arrived, having sent late). ``samples_without_reply`` stays what the controller saw.
 
 Fault injection (:class:`Faults`), on the controller -> sensor direction: drop probability,
 duplication, reordering (a datagram held back and sent after the next one), delay jitter
@@ -41,7 +52,8 @@ Fidelity limits (what a real controller does that this one does not):
   position), not with a brake; MCI is RUNNING unless RAPID is stopped.
 - The controller reads the newest EgmSensor per sample; a real one "reads the next message"
   of its queue, so a sensor that sends several per cycle sees a backlog there and not here.
-- Timing is as good as the host's sleep: no 4.032 ms cycle, no real-time scheduling.
+- Timing is as good as the host's sleep (measured, see above): no 4.032 ms cycle, no
+  real-time scheduling.
   ``feedBack.time`` is the controller's clock reading (seconds since its start, not 1970).
 - joint values, ``testSignals``, ``torqueRef``, collision info and ``moveIndex`` are not sent.
 """
@@ -52,6 +64,8 @@ import heapq
 import math
 import os
 import socket
+import struct
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -81,8 +95,17 @@ from latsim_egm.codec import (
     decode_sensor,
     encode_robot,
 )
+from latsim_egm.misses import MissClassifier
 from latsim_egm.session import tm_ms
 from latsim_egm.transport import MAX_DATAGRAM, Address
+
+LATE_SEND_S = 0.001
+"""An EgmRobot sent more than this after its due time counts as a late send (s)."""
+
+# Linux's SO_TIMESTAMPNS / SCM_TIMESTAMPNS (not exported by the socket module): the kernel
+# stamps each datagram's arrival (CLOCK_REALTIME, struct timespec)
+_SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct("@qq")
 
 Interval = tuple[float, float]
 """``(start_s, duration_s)`` on the controller's run time (0 = the first sample)."""
@@ -171,6 +194,12 @@ class VirtualControllerStats:
     reply_seqno_backwards: int = 0
     late_wakeups: int = 0
     max_lateness_s: float = 0.0
+    skipped_samples: int = 0
+    late_sends: int = 0
+    max_send_lateness_s: float = 0.0
+    runner_misses: int = 0
+    controller_misses: int = 0
+    kernel_timestamps: bool = False
     seated_at: float | None = None
 
 
@@ -224,13 +253,27 @@ class VirtualController:
         loopback = sensor[0] in ("127.0.0.1", "localhost")
         self._sock.bind(("127.0.0.1" if loopback else "0.0.0.0", 0))
         self._sock.setblocking(False)
-        self.stats = VirtualControllerStats()
+        self._stamped = False
+        if sys.platform.startswith("linux"):
+            try:
+                self._sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+                self._stamped = True
+            except OSError:
+                pass  # arrival = read time
+        self.stats = VirtualControllerStats(kernel_timestamps=self._stamped)
+        self.misses = MissClassifier(sample_rate_s)
+        """Every sent sample classified: answered, runner miss, controller miss."""
+        self._lossless = (
+            faults.drop == faults.duplicate == faults.reorder == faults.garbage == 0.0
+            and faults.jitter_s == 0.0
+        )
         self.received: list[ReceivedCommand] = []
         """Every decoded EgmSensor, in the order read."""
         self._seqno = 0
         self._last_reply_seqno: int | None = None
         self._setpoint: tuple[float, float, float] = tuple(self.plant.position)  # type: ignore[assignment]
         self._out = _Outgoing()
+        self._plant_tick = 0
         self._ft_after = -math.inf
         self._wrench: tuple[float, ...] = (0.0,) * 6
         self.stop = threading.Event()
@@ -261,15 +304,29 @@ class VirtualController:
                 if duration_s is not None and t_k > duration_s + 1e-9:
                     break
                 self._wait_until(start + t_k)
-                lateness = clock.now() - (start + t_k)
+                now = clock.now()
+                lateness = now - (start + t_k)
                 if lateness > period:
                     self.stats.late_wakeups += 1
                 self.stats.max_lateness_s = max(self.stats.max_lateness_s, lateness)
-                self._sample(k, t_k, clock.now())
+                behind = next_slot(lateness, period)
+                if behind:
+                    # slept through whole periods: serve the current slot, never a burst
+                    self.stats.skipped_samples += behind
+                    k += behind
+                    t_k = k * period
+                self._sample(k, t_k, now, start + t_k)
                 k += 1
         finally:
             self.close()
+            self._count_misses(final=True)
         return self.stats
+
+    def _count_misses(self, final: bool = False) -> None:
+        if final:
+            self.misses.flush()
+        counts, stats = self.misses.counts, self.stats
+        stats.runner_misses, stats.controller_misses = counts.runner, counts.controller
 
     # -- one sample --------------------------------------------------------------------
 
@@ -278,12 +335,12 @@ class VirtualController:
         f = self.faults
         return not _in(f.motors_off, t), not _in(f.rapid_stopped, t)
 
-    def _sample(self, k: int, t: float, now: float) -> None:
+    def _sample(self, k: int, t: float, now: float, due: float | None = None) -> None:
         stats, plant = self.stats, self.plant
         stats.samples += 1
         motors_on, rapid_running = self._allowed(t)
         allowed = motors_on and rapid_running
-        command = self._read(t, allowed)
+        command = self._read(t, allowed, now)
         if not allowed:
             # the robot stops: its own position is the reference
             self._setpoint = plant.position
@@ -293,7 +350,14 @@ class VirtualController:
             self._setpoint = position
             plant.set_setpoint(position, speed)
             stats.applied += 1
-        plant.advance_to_tick(k * plant.sample_ticks)
+        # sample by sample through skipped slots: one long jump is far slower
+        step, target = plant.sample_ticks, k * plant.sample_ticks
+        tick = self._plant_tick
+        while tick + step < target:
+            tick += step
+            plant.advance_to_tick(tick)
+        plant.advance_to_tick(target)
+        self._plant_tick = target
         if plant.seated and stats.seated_at is None:
             stats.seated_at = t
         samples = plant.ft.samples_after(self._ft_after)
@@ -307,19 +371,46 @@ class VirtualController:
             observer(t, now, plant)
         if _in(self.faults.silences, t):
             stats.silent_samples += 1
-        else:
-            self._send(self._message(t, now, motors_on, rapid_running), now)
+            self._flush(now)
+            return
+        self._send(self._message(t, now, motors_on, rapid_running), now)
+        sent = stats.sent
         self._flush(now)
+        if stats.sent > sent and self._lossless:
+            at = self._clock.now()
+            self.misses.sent(at)
+            if due is not None:
+                late = at - due
+                stats.max_send_lateness_s = max(stats.max_send_lateness_s, late)
+                if late > LATE_SEND_S:
+                    stats.late_sends += 1
+
+    def _recv(self, now: float) -> bytes:
+        """One datagram; its arrival time (on the clock) goes to :attr:`misses`."""
+        if not self._stamped:
+            data = self._sock.recv(MAX_DATAGRAM)
+            self.misses.arrived(now)
+            return data
+        data, ancillary, _, _ = self._sock.recvmsg(MAX_DATAGRAM, socket.CMSG_SPACE(16))
+        arrived = now
+        for level, kind, payload in ancillary:
+            if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(payload) >= 16:
+                sec, nsec = _TIMESPEC.unpack_from(payload)
+                age = max(0.0, time.time() - (sec + nsec * 1e-9))
+                arrived = self._clock.now() - age * getattr(self._clock, "scale", 1.0)
+        self.misses.arrived(arrived)
+        return data
 
     def _read(
-        self, t: float, allowed: bool
+        self, t: float, allowed: bool, now: float | None = None
     ) -> tuple[tuple[float, float, float], tuple[float, float, float] | None] | None:
         stats = self.stats
+        now = self._clock.now() if now is None else now
         newest: tuple[tuple[float, float, float], tuple[float, float, float] | None] | None = None
         got = False
         while True:
             try:
-                data = self._sock.recv(MAX_DATAGRAM)
+                data = self._recv(now)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
@@ -358,6 +449,8 @@ class VirtualController:
                 newest = (position, speed)
         if not got and stats.sent:
             stats.samples_without_reply += 1
+        self.misses.read(now)
+        self._count_misses()
         return newest
 
     def _message(self, t: float, now: float, motors_on: bool, rapid_running: bool) -> bytes:
@@ -443,10 +536,19 @@ class VirtualController:
             time.sleep(wait)
 
 
+def next_slot(lateness_s: float, period_s: float) -> int:
+    """Whole sample periods a wake-up *lateness_s* late has slept through (0 if on time)."""
+    if not lateness_s >= period_s:
+        return 0
+    return int(lateness_s // period_s)
+
+
 __all__ = [
+    "LATE_SEND_S",
     "Faults",
     "Interval",
     "ReceivedCommand",
     "VirtualController",
     "VirtualControllerStats",
+    "next_slot",
 ]
