@@ -96,6 +96,7 @@ def bench(
     *,
     gc_between_cycles: bool = True,
     nice: int = CHILD_NICE,
+    realtime_priority: int | None = None,
 ) -> tuple[str, float]:
     """One table row, and the worker's start-up (s)."""
     scenario = load(scenario_path)
@@ -113,6 +114,7 @@ def bench(
         inference_worker=worker,
         gc_between_cycles=gc_between_cycles,
         inference_nice=nice,
+        realtime_priority=realtime_priority,
     )
     runner = EgmRunner(server, scenario, policy, config, clock)
     startup = runner.prepare()
@@ -132,6 +134,8 @@ def bench(
         if not select.select([server.fileno()], [], [], 60.0)[0]:
             raise RuntimeError("the virtual controller sent nothing within 60 s")
         result = runner.run()
+        for warning in runner.warnings:
+            print(f"warning: {warning}", file=sys.stderr)
         controller.send_signal(signal.SIGINT)  # it prints its counters and exits
         out, _ = controller.communicate(timeout=30.0)
     finally:
@@ -224,6 +228,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         help=f"os.nice of the inference process (default {CHILD_NICE}, as `latsim-egm run`)",
     )
     parser.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=None,
+        help="run the runner's EGM loop under SCHED_FIFO at this priority (default: normal "
+        "scheduling, as `latsim-egm run`)",
+    )
+    parser.add_argument(
         "--automatic-gc",
         action="store_true",
         help="leave Python's garbage collector automatic (default: between cycles, as the "
@@ -253,6 +264,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         collector = "automatic" if args.automatic_gc else "between cycles"
         if worker == "process":
             worker += f", nice {args.inference_nice}"
+        if args.realtime_priority is not None:
+            collector += f"; runner SCHED_FIFO {args.realtime_priority}"
         print(f"inference worker: {worker}; garbage collector: {collector}")
         print("\n".join(lines))
         startups: list[float] = []
@@ -265,6 +278,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 worker,
                 gc_between_cycles=not args.automatic_gc,
                 nice=args.inference_nice,
+                realtime_priority=args.realtime_priority,
             )
             startups.append(startup)
             print(row, flush=True)

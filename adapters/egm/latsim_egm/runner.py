@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import select
 import sys
 import threading
@@ -140,6 +141,10 @@ class RunnerConfig:
         as the EGM loop).
     :param gc_between_cycles: keep Python's cyclic garbage collector off the reply path
         (:class:`GcBetweenCycles`).
+    :param realtime_priority: run the EGM loop's thread under ``SCHED_FIFO`` at this
+        priority (1..99) for the run, restored afterwards (Linux; needs ``CAP_SYS_NICE``;
+        if refused the run goes on at normal priority and :attr:`EgmRunner.warnings` says
+        so). ``None`` (default): the scheduling is left alone.
     :param speed_feedforward: send ``speedRef``: the slope of the executor's interpolation at
         the command's sample time (:meth:`~latsim.execution.ExecutorBase.interpolation_slope`),
         zero when the executor or the safety filter holds or alters the target, and for NAE
@@ -159,6 +164,7 @@ class RunnerConfig:
     inference_worker: WorkerKind = "process"
     inference_nice: int = CHILD_NICE
     gc_between_cycles: bool = True
+    realtime_priority: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -236,6 +242,8 @@ class EgmRunner:
         self.faults: list[tuple[float, str, bool, str]] = []
         self._worker: InferenceWorker | None = None
         self.worker_startup_s: float | None = None
+        self.warnings: list[str] = []
+        """What the run could not do as configured (e.g. real-time priority refused)."""
         """Wall seconds the worker took to start and load the policy (:meth:`prepare`)."""
 
     @property
@@ -308,13 +316,32 @@ class EgmRunner:
             if worker.kind == "thread":
                 sys.setswitchinterval(SWITCH_INTERVAL_S)
             collector = GcBetweenCycles(self.config.gc_between_cycles)
+            restore = self._realtime(self.config.realtime_priority)
             try:
                 return self._loop(clock, runtime, worker, collector)
             finally:
                 collector.stop()
                 sys.setswitchinterval(previous)
+                if restore is not None:
+                    os.sched_setscheduler(0, *restore)
         finally:
             self.close()
+
+    def _realtime(self, priority: int | None) -> tuple[int, os.sched_param] | None:
+        """Put this thread under SCHED_FIFO; the policy to restore (``None``: unchanged)."""
+        if priority is None:
+            return None
+        setter = getattr(os, "sched_setscheduler", None)
+        if setter is None:
+            self.warnings.append("realtime_priority: no SCHED_FIFO on this platform")
+            return None
+        before = (os.sched_getscheduler(0), os.sched_getparam(0))
+        try:
+            setter(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, ValueError) as exc:
+            self.warnings.append(f"realtime_priority {priority}: refused ({exc})")
+            return None
+        return before
 
     def _fault(self, t: float, kind: str, active: bool, detail: str) -> None:
         self.faults.append((t, kind, active, detail))

@@ -375,9 +375,10 @@ class VirtualController:
             return
         self._send(self._message(t, now, motors_on, rapid_running), now)
         sent = stats.sent
+        # stamped before sendto: a reply can arrive before this thread runs again
+        at = self._clock.now()
         self._flush(now)
         if stats.sent > sent and self._lossless:
-            at = self._clock.now()
             self.misses.sent(at)
             if due is not None:
                 late = at - due
@@ -449,7 +450,7 @@ class VirtualController:
                 newest = (position, speed)
         if not got and stats.sent:
             stats.samples_without_reply += 1
-        self.misses.read(now)
+        self.misses.read(self._clock.now())  # after the drain: what it found was there
         self._count_misses()
         return newest
 
