@@ -97,6 +97,7 @@ def bench(
     gc_between_cycles: bool = True,
     nice: int = CHILD_NICE,
     realtime_priority: int | None = None,
+    controller_priority: int | None = None,
 ) -> tuple[str, float]:
     """One table row, and the worker's start-up (s)."""
     scenario = load(scenario_path)
@@ -123,6 +124,11 @@ def bench(
             sys.executable, "-m", "latsim_egm", "virtual-controller",
             "--sensor", f"127.0.0.1:{port}", "--sample-rate-ms", f"{rate_ms:g}",
             "--duration-s", f"{duration_s + 60.5:g}", "--scenario", str(scenario_path),
+            *(
+                ["--realtime-priority", str(controller_priority)]
+                if controller_priority is not None
+                else []
+            ),
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
@@ -235,6 +241,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         "scheduling, as `latsim-egm run`)",
     )
     parser.add_argument(
+        "--controller-realtime-priority",
+        type=int,
+        default=None,
+        help="run the virtual controller under SCHED_FIFO at this priority, closer to an "
+        "IRC5's hardware clock (default: normal scheduling)",
+    )
+    parser.add_argument(
         "--automatic-gc",
         action="store_true",
         help="leave Python's garbage collector automatic (default: between cycles, as the "
@@ -266,6 +279,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             worker += f", nice {args.inference_nice}"
         if args.realtime_priority is not None:
             collector += f"; runner SCHED_FIFO {args.realtime_priority}"
+        if args.controller_realtime_priority is not None:
+            collector += f"; virtual controller SCHED_FIFO {args.controller_realtime_priority}"
         print(f"inference worker: {worker}; garbage collector: {collector}")
         print("\n".join(lines))
         startups: list[float] = []
@@ -279,6 +294,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 gc_between_cycles=not args.automatic_gc,
                 nice=args.inference_nice,
                 realtime_priority=args.realtime_priority,
+                controller_priority=args.controller_realtime_priority,
             )
             startups.append(startup)
             print(row, flush=True)

@@ -130,6 +130,7 @@ def run(args: argparse.Namespace, policy_for: Any) -> int:
         limits=_limits(args, cell),
         inference_worker=args.inference_worker,
         inference_nice=args.inference_nice,
+        realtime_priority=args.realtime_priority,
     )
     clock = _clock(cell, args.time_scale)
     with EgmServer(EgmSession(cell.robotware), listen, clock) as server:
@@ -158,6 +159,8 @@ def run(args: argparse.Namespace, policy_for: Any) -> int:
             devices.close()
     result.metadata["cell"] = str(cell.path)
     result.metadata["ft_stats"] = asdict(devices.ft.stats)
+    for warning in runner.warnings:
+        print(f"latsim-egm run: warning: {warning}", file=sys.stderr)
     result.write(args.out)
     m = result.metadata
     print(

@@ -158,6 +158,15 @@ def _add_run(commands: argparse._SubParsersAction[_Parser]) -> None:
         help=f"os.nice increment of the inference process, 0..19 (default {CHILD_NICE}: the "
         "reply path wins a contended core; 0 if other load slows inference too much)",
     )
+    run.add_argument(
+        "--realtime-priority",
+        type=int,
+        choices=range(1, 100),
+        default=None,
+        metavar="N",
+        help="run the EGM reply loop under SCHED_FIFO at priority 1..99 (Linux; needs "
+        "CAP_SYS_NICE or an rtprio limit, else a warning and normal priority; default off)",
+    )
     run.add_argument("--out", required=True, metavar="TRACE.parquet")
     run.add_argument(
         "--duration-s",
@@ -267,6 +276,15 @@ def _add_virtual_controller(commands: argparse._SubParsersAction[_Parser]) -> No
     )
     vc.add_argument("--duration-s", type=_number(0.001), default=None, help="default: forever")
     vc.add_argument("--seed", type=int, default=0)
+    vc.add_argument(
+        "--realtime-priority",
+        type=int,
+        choices=range(1, 100),
+        default=None,
+        metavar="N",
+        help="send under SCHED_FIFO at priority 1..99, closer to an IRC5's hardware clock "
+        "(Linux; needs CAP_SYS_NICE or an rtprio limit, else a warning; default off)",
+    )
     vc.add_argument("--drop", type=_number(0.0, 1.0), default=0.0, help="loss probability")
     vc.add_argument("--duplicate", type=_number(0.0, 1.0), default=0.0)
     vc.add_argument("--reorder", type=_number(0.0, 1.0), default=0.0)
@@ -498,6 +516,7 @@ def _run(args: argparse.Namespace) -> int:
         speed_feedforward=args.speed_feedforward,
         inference_worker=args.inference_worker,
         inference_nice=args.inference_nice,
+        realtime_priority=args.realtime_priority,
     )
     clock = WallClock()
     with EgmServer(EgmSession(RobotWare.parse(args.robotware)), listen, clock) as server:
@@ -517,6 +536,8 @@ def _run(args: argparse.Namespace) -> int:
             return 130
         finally:
             runner.close()
+    for warning in runner.warnings:
+        print(f"latsim-egm run: warning: {warning}", file=sys.stderr)
     result.write(args.out)
     m = result.metadata
     print(
@@ -566,6 +587,7 @@ def _virtual_controller(args: argparse.Namespace) -> int:
     from latsim.sim.scenario import Scenario
 
     from latsim_egm.codec import RobotWare
+    from latsim_egm.realtime import enter_fifo
     from latsim_egm.transport import parse_address
     from latsim_egm.virtual_controller import Faults, VirtualController
 
@@ -591,6 +613,9 @@ def _virtual_controller(args: argparse.Namespace) -> int:
         faults=faults,
         seed=args.seed,
     )
+    scheduling = enter_fifo(args.realtime_priority)
+    if scheduling.warning is not None:
+        print(f"latsim-egm virtual-controller: warning: {scheduling.warning}", file=sys.stderr)
     print(f"latsim-egm virtual-controller: sending to {sensor[0]}:{sensor[1]}", file=sys.stderr)
     try:
         stats = controller.run(args.duration_s)

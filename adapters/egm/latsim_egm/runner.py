@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import gc
 import math
-import os
 import select
 import sys
 import threading
@@ -71,6 +70,7 @@ from latsim_egm.inference import (
     WorkerKind,
     make_worker,
 )
+from latsim_egm.realtime import enter_fifo
 from latsim_egm.safety import Decision, SafetyFilter, SafetyLimits
 from latsim_egm.session import CartesianPose, CartesianVelocity, EgmSession
 from latsim_egm.transport import EgmServer, Poll
@@ -316,32 +316,17 @@ class EgmRunner:
             if worker.kind == "thread":
                 sys.setswitchinterval(SWITCH_INTERVAL_S)
             collector = GcBetweenCycles(self.config.gc_between_cycles)
-            restore = self._realtime(self.config.realtime_priority)
+            scheduling = enter_fifo(self.config.realtime_priority)
+            if scheduling.warning is not None:
+                self.warnings.append(scheduling.warning)
             try:
                 return self._loop(clock, runtime, worker, collector)
             finally:
                 collector.stop()
                 sys.setswitchinterval(previous)
-                if restore is not None:
-                    os.sched_setscheduler(0, *restore)
+                scheduling.leave()
         finally:
             self.close()
-
-    def _realtime(self, priority: int | None) -> tuple[int, os.sched_param] | None:
-        """Put this thread under SCHED_FIFO; the policy to restore (``None``: unchanged)."""
-        if priority is None:
-            return None
-        setter = getattr(os, "sched_setscheduler", None)
-        if setter is None:
-            self.warnings.append("realtime_priority: no SCHED_FIFO on this platform")
-            return None
-        before = (os.sched_getscheduler(0), os.sched_getparam(0))
-        try:
-            setter(0, os.SCHED_FIFO, os.sched_param(priority))
-        except (OSError, ValueError) as exc:
-            self.warnings.append(f"realtime_priority {priority}: refused ({exc})")
-            return None
-        return before
 
     def _fault(self, t: float, kind: str, active: bool, detail: str) -> None:
         self.faults.append((t, kind, active, detail))
@@ -578,6 +563,8 @@ class EgmRunner:
             "speed_feedforward": cfg.speed_feedforward,
             "inference_worker": cfg.inference_worker,
             "worker_startup_s": self.worker_startup_s,
+            "realtime_priority": cfg.realtime_priority,
+            "warnings": list(self.warnings),
             "error": None if error is None else str(error),
             "inferences": runtime.inferences,
             "robotware": int(self.session.robotware),
