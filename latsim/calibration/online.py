@@ -189,13 +189,19 @@ class OnlineLatencyEstimator:
         self._cmd_t: deque[float] = deque()
         self._cmd_x: deque[tuple[float, float, float]] = deque()
         # the commands through a first-order lag of every searched time constant, kept in
-        # step with them (updated as they come in: the fit does not refilter the history)
+        # step with them. Commands wait in _incoming (checked, in order) until a fit is due
+        # or too many wait: the per-command path is one append, the history and the
+        # filters are brought up to date once per fit, command by command as before
         self._cmd_f: deque[FloatArray] = deque()
+        self._incoming: list[tuple[float, tuple[float, float, float] | FloatArray]] = []
+        self._last_cmd_t = -math.inf
         self._cmd_state: FloatArray | None = None
         self._cmd_prev_t = -math.inf
         self._cmd_prev_x: FloatArray = np.zeros(3)
+        self._coefficients: dict[float, tuple[FloatArray, FloatArray, FloatArray]] = {}
         self._fb_t: deque[float] = deque()
         self._fb_x: deque[tuple[float, float, float]] = deque()
+        self._last_fb_t = -math.inf
         self._accepted: deque[float] = deque(maxlen=p.history)
         self._next_fit = -math.inf
         self._estimate = prior
@@ -211,13 +217,84 @@ class OnlineLatencyEstimator:
 
     def add_command(self, t_s: float, position: FloatArray | tuple[float, ...]) -> None:
         """A command sent at *t_s* (s) with TCP *position* (its first three numbers, m)."""
-        self._append(self._cmd_t, self._cmd_x, t_s, position, "add_command")
-        self._filter_command(self._cmd_t[-1], self._cmd_x[-1])
+        t, x, y, z = self._checked(self._last_cmd_t, t_s, position, "add_command")
+        self._last_cmd_t = t
+        incoming = self._incoming
+        incoming.append((t, (x, y, z)))
+        if len(incoming) >= _INCOMING_MAX:
+            self._take_commands()
+
+    def add_command_xyz(self, t_s: float, x: float, y: float, z: float) -> None:
+        """:meth:`add_command` of a position given as three floats (the same checks, errors
+        and state; for a caller on a per-cycle path, e.g. the ``alae`` executor)."""
+        # finite and in order (a finite sum that overflows takes the checked path)
+        if t_s >= self._last_cmd_t and (t_s + x + y + z) * 0.0 == 0.0:
+            self._last_cmd_t = t_s
+            incoming = self._incoming
+            incoming.append((t_s, (x, y, z)))
+            if len(incoming) >= _INCOMING_MAX:
+                self._take_commands()
+        else:
+            self.add_command(t_s, (x, y, z))
+
+    def add_command_array(self, t_s: float, target: FloatArray) -> None:
+        """:meth:`add_command` of a target array's first three numbers, read when a fit is
+        next due (the caller must not change it): for an executor's per-cycle path, whose
+        targets are read-only and finite. The time is checked at once (the same errors);
+        a non-finite position raises :class:`DataError` when the commands are taken in."""
+        if (t_s - t_s) == 0.0 and t_s >= self._last_cmd_t:  # finite and in order
+            self._last_cmd_t = t_s
+            incoming = self._incoming
+            incoming.append((t_s, target))
+            if len(incoming) >= _INCOMING_MAX:
+                self._take_commands()
+        else:
+            self.add_command(t_s, target)  # raises the check's error
 
     def add_feedback(self, t_s: float, position: FloatArray | tuple[float, ...]) -> None:
         """A feedback sample captured at *t_s* (s), TCP *position* (first three numbers, m);
         fits when ``update_period_s`` has passed since the last fit."""
-        self._append(self._fb_t, self._fb_x, t_s, position, "add_feedback")
+        t, x, y, z = self._checked(self._last_fb_t, t_s, position, "add_feedback")
+        self._add_feedback(t_s, t, (x, y, z))
+
+    def add_feedback_xyz(self, t_s: float, x: float, y: float, z: float) -> None:
+        """:meth:`add_feedback` of a position given as three floats (the same checks, errors
+        and state)."""
+        if t_s >= self._last_fb_t and (t_s + x + y + z) * 0.0 == 0.0:
+            self._add_feedback(t_s, t_s, (x, y, z))
+        else:
+            self.add_feedback(t_s, (x, y, z))
+
+    # -- internals -------------------------------------------------------------------------
+
+    def _checked(
+        self, last: float, t_s: float, position: FloatArray | tuple[float, ...], method: str
+    ) -> tuple[float, float, float, float]:
+        """*t_s* and the first three numbers of *position* as floats, or the error."""
+        t = float(t_s)
+        if not math.isfinite(t):
+            raise DataError(f"OnlineLatencyEstimator.{method}: time must be finite, got {t_s!r}")
+        if t < last:
+            raise TimeWentBackwards(
+                f"OnlineLatencyEstimator.{method}: t = {t!r} s is earlier than {last!r} s"
+            )
+        x, y, z = (float(v) for v in list(position)[:3])
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            raise DataError(
+                f"OnlineLatencyEstimator.{method}: position must be finite, got {position!r}"
+            )
+        return t, x, y, z
+
+    def _add_feedback(self, t_s: float, t: float, point: tuple[float, float, float]) -> None:
+        """Keep a checked feedback sample (*t* is *t_s* as a float) and fit if one is due."""
+        self._last_fb_t = t
+        times, values = self._fb_t, self._fb_x
+        times.append(t)
+        values.append(point)
+        horizon = t - self.params.keep_s
+        while len(times) > 2 and times[1] < horizon:
+            times.popleft()
+            values.popleft()
         if t_s >= self._next_fit:
             self._next_fit = t_s + self.params.update_period_s
             fit = self._fit(t_s)
@@ -228,40 +305,42 @@ class OnlineLatencyEstimator:
                     self._accepted.append(fit.lag_s)
                     self._estimate = float(np.median(np.fromiter(self._accepted, float)))
 
-    # -- internals -------------------------------------------------------------------------
-
-    def _append(
-        self,
-        times: deque[float],
-        values: deque[tuple[float, float, float]],
-        t_s: float,
-        position: FloatArray | tuple[float, ...],
-        method: str,
-    ) -> None:
-        t = float(t_s)
-        if not math.isfinite(t):
-            raise DataError(f"OnlineLatencyEstimator.{method}: time must be finite, got {t_s!r}")
-        if times and t < times[-1]:
-            raise TimeWentBackwards(
-                f"OnlineLatencyEstimator.{method}: t = {t!r} s is earlier than {times[-1]!r} s"
-            )
-        x, y, z = (float(v) for v in list(position)[:3])
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            raise DataError(
-                f"OnlineLatencyEstimator.{method}: position must be finite, got {position!r}"
-            )
-        times.append(t)
-        values.append((x, y, z))
-        horizon = t - self.params.keep_s
-        while len(times) > 2 and times[1] < horizon:
-            times.popleft()
-            values.popleft()
+    def _take_commands(self) -> None:
+        """Move the waiting commands into the history and through the filters, one by one
+        in order (the history dropping what is older than ``keep_s`` after each, as it
+        did when each command was taken as it came), and keep the filtered history in step
+        with the kept commands."""
+        times, values = self._cmd_t, self._cmd_x
+        keep = self.params.keep_s
+        for t, position in self._incoming:
+            if isinstance(position, tuple):
+                point = position
+            else:  # an array of add_command_array
+                x, y, z = position[:3].tolist()
+                if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+                    self._incoming.clear()
+                    raise DataError(
+                        f"OnlineLatencyEstimator.add_command_array: position must be "
+                        f"finite, got {position!r} at t = {t!r} s"
+                    )
+                point = (x, y, z)
+            times.append(t)
+            values.append(point)
+            horizon = t - keep
+            while len(times) > 2 and times[1] < horizon:
+                times.popleft()
+                values.popleft()
+            self._filter_command(t, point)
+        self._incoming.clear()
+        filtered, kept = self._cmd_f, len(times)
+        while len(filtered) > kept:
+            filtered.popleft()
 
     def _filter_command(self, t: float, x: tuple[float, float, float]) -> None:
         """Advance the command's first-order lags (one per time constant) to the command
-        just appended at *t*: the command is linear between its samples, so the update is
-        exact, ``y <- a y + (1 - a) u0 + (1 - T (1 - a) / h) (u1 - u0)`` with
-        ``a = exp(-h / T)`` (``y = u1`` for ``T = 0``; ``y`` unchanged for ``h = 0``)."""
+        at *t*: the command is linear between its samples, so the update is exact,
+        ``y <- a y + (1 - a) u0 + (1 - T (1 - a) / h) (u1 - u0)`` with ``a = exp(-h / T)``
+        (``y = u1`` for ``T = 0``; ``y`` unchanged for ``h = 0``)."""
         u1 = np.array(x)
         state = self._cmd_state
         if state is None:
@@ -269,25 +348,35 @@ class OnlineLatencyEstimator:
         else:
             h = t - self._cmd_prev_t
             u0 = self._cmd_prev_x
-            taus = self._taus
             if h > 0.0:
-                positive = taus > 0.0
-                a = np.zeros(taus.size)
-                a[positive] = np.exp(-h / taus[positive])
-                c = np.ones(taus.size)
-                c[positive] = 1.0 - taus[positive] * (1.0 - a[positive]) / h
-                state = a[:, None] * state + (1.0 - a)[:, None] * u0 + c[:, None] * (u1 - u0)
+                a, b, c = self._coefficients.get(h) or self._coefficients_for(h)
+                state = a * state + b * u0 + c * (u1 - u0)
             else:
                 state = state.copy()
-                state[taus == 0.0] = u1
+                state[self._taus == 0.0] = u1
         self._cmd_state = state
         self._cmd_prev_t, self._cmd_prev_x = t, u1
         self._cmd_f.append(state)
-        while len(self._cmd_f) > len(self._cmd_t):
-            self._cmd_f.popleft()
+
+    def _coefficients_for(self, h: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(a, 1 - a, c)`` of :meth:`_filter_command` for a step *h* > 0, as columns, kept
+        for the next step of the same length (the command period repeats)."""
+        taus = self._taus
+        positive = taus > 0.0
+        a = np.zeros(taus.size)
+        a[positive] = np.exp(-h / taus[positive])
+        c = np.ones(taus.size)
+        c[positive] = 1.0 - taus[positive] * (1.0 - a[positive]) / h
+        if len(self._coefficients) >= _COEFFICIENTS_KEPT:
+            self._coefficients.clear()
+        columns = a[:, None], (1.0 - a)[:, None], c[:, None]
+        self._coefficients[h] = columns
+        return columns
 
     def _fit(self, t_end: float) -> LagFit | None:
         p = self.params
+        if self._incoming:
+            self._take_commands()
         if len(self._cmd_t) < 2:
             return None
         fb_t = np.fromiter(self._fb_t, float)
@@ -353,6 +442,10 @@ class OnlineLatencyEstimator:
         return LagFit(t_end, lag, relative, path, reason == "accepted", reason, tau)
 
 
+_INCOMING_MAX: Final[int] = 256
+"""Commands that may wait to be taken in (bounds the memory when no feedback comes)."""
+_COEFFICIENTS_KEPT: Final[int] = 64
+"""Step lengths whose filter coefficients are kept."""
 _COARSE_TAU: Final[int] = 2
 """Time-constant grid steps between the cells of the coarse search."""
 _COARSE_LAG: Final[int] = 3

@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from typing import final
 
+import numpy as np
+
 from latsim.calibration.online import OnlineEstimatorParams, OnlineLatencyEstimator
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError
@@ -21,6 +23,8 @@ from latsim.execution.base import TargetProjection
 from latsim.execution.command import Command, Workspace
 from latsim.execution.registry import register_strategy
 from latsim.execution.switching import TimeSampledExecutor
+
+_FLOAT64 = np.dtype(np.float64)
 
 
 @register_strategy(
@@ -68,6 +72,7 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         self.max_delta_rate = rate
         self._delta_now = self.execution_latency
         self._delta_at = -math.inf
+        self._add_command = self.estimator.add_command_array
 
     @property
     def delta(self) -> float:
@@ -76,21 +81,36 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
 
     def command(self, now: float) -> Command:
         command = super().command(now)
-        if command.target is not None:
-            self.estimator.add_command(now, command.target[:3])
+        target = command.target
+        if target is not None:  # read-only and finite: the estimator reads it at its fit
+            self._add_command(now, target)
         return command
 
     def _feedback(self, t_capture: float, pose: FloatArray, now: float) -> None:
+        if type(pose) is np.ndarray and pose.ndim == 1 and pose.dtype == _FLOAT64:
+            values = pose[:3].tolist()
+            if len(values) == 3:
+                x, y, z = values
+                self.estimator.add_feedback_xyz(t_capture, x, y, z)
+                return
         self.estimator.add_feedback(t_capture, pose[:3])
 
     def _delta(self, now: float) -> float:
         goal = self.estimator.estimate_s
-        elapsed = 0.0 if math.isinf(self._delta_at) else now - self._delta_at
+        at = self._delta_at
+        elapsed = 0.0 if math.isinf(at) else now - at
         step = self.max_delta_rate * elapsed
         self._delta_at = now
         current = self._delta_now
-        self._delta_now = current + min(max(goal - current, -step), step)
-        return self._delta_now
+        # min(max(goal - current, -step), step) by comparisons (the same picks, signed
+        # zeros included: max and min keep their first argument on a tie)
+        change = goal - current
+        if -step > change:
+            change = -step
+        if step < change:
+            change = step
+        self._delta_now = current = current + change
+        return current
 
 
 __all__ = ["AdaptiveLatencyAwareExecutor"]
