@@ -19,6 +19,7 @@ Executors read no clock: every time comes in as ``now``; time must never go back
 from __future__ import annotations
 
 import math
+import struct
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
@@ -30,6 +31,9 @@ from latsim.errors import InvalidChunkError, TimeWentBackwards
 from latsim.execution.buffer import PointBuffer
 from latsim.execution.command import Command, CommandReason, Workspace, make_command
 from latsim.geometry.pose import project_pose9, project_pose9_floats
+
+_pack9 = struct.Struct("=9d").pack
+_from_bytes = np.frombuffer
 
 TargetProjection = Callable[[FloatArray], FloatArray]
 """Maps an interpolated target back onto the valid pose set (e.g. Gram-Schmidt on 6D rotation)."""
@@ -222,8 +226,11 @@ class ExecutorBase(ABC):
                 outside = workspace.clip_floats(values)
                 if outside is not None:
                     values, clipped = outside, True
-            array = np.array(values, dtype=np.float64)
-            array.setflags(write=False)
+            if len(values) == 9:  # read-only from the start: on immutable bytes
+                array = _from_bytes(_pack9(*values))
+            else:
+                array = np.array(values, dtype=np.float64)
+                array.setflags(write=False)
             self._previous = array
             return make_command(array, False, reason, now, sampled_at, clipped)
         return self._finish_array(target, reason, now, sampled_at)

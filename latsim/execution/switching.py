@@ -220,34 +220,159 @@ class BlendedLatencyAwareExecutor(TimeSampledExecutor):
         buffer = self._buffer
         if buffer is None:
             return None, CommandReason.NO_CHUNK, None
-        tau = self._tau(now)
+        # _tau with the fixed delta, inline (the class is final)
+        tau = now + self.execution_latency
+        if tau < self._last_tau:
+            tau = self._last_tau
+        self._last_tau = tau
         if tau > buffer.last_time + TIME_TOLERANCE:
             self._fading.clear()
             return None, CommandReason.STALE_BUFFER, None
-        if not self._fading:
+        fading = self._fading
+        if not fading:
             return buffer.sample_values(tau)[0], CommandReason.NEW, tau
-        # nested blend: the plan each switch faded out of, evaluated oldest first (in
-        # Python floats: the same bits as the array form ``value + (own - value) * w``)
-        plans = [*self._fading, (buffer, self._switch)]
+        value = self._blend_fused(now, tau, fading, buffer) if len(fading) <= 2 else None
+        if value is None:
+            value = self._blend(now, tau, [*fading, (buffer, self._switch)])
+        # plans whose successor has fully taken over are gone for good
+        window = self.blend_window
+        while fading:
+            successor_switch = fading[1][1] if len(fading) > 1 else self._switch
+            if now - successor_switch >= window:
+                fading.pop(0)
+            else:
+                break
+        return value, CommandReason.NEW, tau
+
+    def _blend(self, now: float, tau: float, plans: list[tuple[PointBuffer, float]]) -> list[float]:
+        """The nested blend at *tau*: the plan each switch faded out of, evaluated oldest
+        first (in Python floats: the same bits as the array form ``value + (own - value) *
+        w``)."""
         value: list[float] | None = None
-        for index, (plan, _) in enumerate(plans):
+        for index, (plan, switch) in enumerate(plans):
             own = plan.sample_values(tau)[0] if tau <= plan.last_time + TIME_TOLERANCE else None
             if index == 0 or value is None:
                 value = own
                 continue
             if own is None:
                 continue
-            w = min(max((now - plans[index][1]) / self.blend_window, 0.0), 1.0)
+            w = min(max((now - switch) / self.blend_window, 0.0), 1.0)
             value = own if w >= 1.0 else _fade(value, own, w)
-        # plans whose successor has fully taken over are gone for good
-        while len(self._fading) >= 1:
-            successor_switch = self._fading[1][1] if len(self._fading) > 1 else self._switch
-            if now - successor_switch >= self.blend_window:
-                self._fading.pop(0)
-            else:
-                break
         assert value is not None  # the newest plan covers tau
-        return value, CommandReason.NEW, tau
+        return value
+
+    def _blend_fused(
+        self,
+        now: float,
+        tau: float,
+        fading: list[tuple[PointBuffer, float]],
+        buffer: PointBuffer,
+    ) -> list[float] | None:
+        """:meth:`_blend` of two or three 9-D plans in the common case (every plan covers
+        *tau* between two of its points, no weight has reached 1) as one unrolled
+        expression per coordinate, the same operations in the same order; ``None`` in
+        any other case."""
+        window = self.blend_window
+        x = (now - self._switch) / window  # min(max(x, 0.0), 1.0) by comparisons
+        w_new = 0.0 if x < 0.0 else x
+        if not w_new < 1.0:
+            return None
+        s2, d2, ws2 = buffer.sample_parts(tau)
+        if d2 is None or len(s2) != 9:
+            return None
+        plan, _ = fading[0]
+        if not tau <= plan.last_time + TIME_TOLERANCE:
+            return None
+        s0, d0, ws0 = plan.sample_parts(tau)
+        if d0 is None:
+            return None
+        if len(fading) == 1:
+            return _fade2_9(s0, d0, ws0, s2, d2, ws2, w_new)
+        plan, switch = fading[1]
+        x = (now - switch) / window
+        w_mid = 0.0 if x < 0.0 else x
+        if not (w_mid < 1.0 and tau <= plan.last_time + TIME_TOLERANCE):
+            return None
+        s1, d1, ws1 = plan.sample_parts(tau)
+        if d1 is None:
+            return None
+        return _fade3_9(s0, d0, ws0, s1, d1, ws1, w_mid, s2, d2, ws2, w_new)
+
+
+def _fade2_9(
+    s: list[float],
+    d: list[float],
+    ws: float,
+    s2: list[float],
+    d2: list[float],
+    ws2: float,
+    w: float,
+) -> list[float]:
+    """``_fade(mix(s, d, ws), mix(s2, d2, ws2), w)`` of nine coordinates, unrolled."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = s
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = d
+    c0, c1, c2, c3, c4, c5, c6, c7, c8 = s2
+    e0, e1, e2, e3, e4, e5, e6, e7, e8 = d2
+    v0, v1, v2 = a0 + b0 * ws, a1 + b1 * ws, a2 + b2 * ws
+    v3, v4, v5 = a3 + b3 * ws, a4 + b4 * ws, a5 + b5 * ws
+    v6, v7, v8 = a6 + b6 * ws, a7 + b7 * ws, a8 + b8 * ws
+    return [
+        v0 + ((c0 + e0 * ws2) - v0) * w,
+        v1 + ((c1 + e1 * ws2) - v1) * w,
+        v2 + ((c2 + e2 * ws2) - v2) * w,
+        v3 + ((c3 + e3 * ws2) - v3) * w,
+        v4 + ((c4 + e4 * ws2) - v4) * w,
+        v5 + ((c5 + e5 * ws2) - v5) * w,
+        v6 + ((c6 + e6 * ws2) - v6) * w,
+        v7 + ((c7 + e7 * ws2) - v7) * w,
+        v8 + ((c8 + e8 * ws2) - v8) * w,
+    ]
+
+
+def _fade3_9(
+    s: list[float],
+    d: list[float],
+    ws: float,
+    s1: list[float],
+    d1: list[float],
+    ws1: float,
+    w1: float,
+    s2: list[float],
+    d2: list[float],
+    ws2: float,
+    w2: float,
+) -> list[float]:
+    """``_fade(_fade(mix(s, d, ws), mix(s1, d1, ws1), w1), mix(s2, d2, ws2), w2)`` of nine
+    coordinates, unrolled."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = s
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = d
+    c0, c1, c2, c3, c4, c5, c6, c7, c8 = s1
+    e0, e1, e2, e3, e4, e5, e6, e7, e8 = d1
+    v0, v1, v2 = a0 + b0 * ws, a1 + b1 * ws, a2 + b2 * ws
+    v3, v4, v5 = a3 + b3 * ws, a4 + b4 * ws, a5 + b5 * ws
+    v6, v7, v8 = a6 + b6 * ws, a7 + b7 * ws, a8 + b8 * ws
+    v0 = v0 + ((c0 + e0 * ws1) - v0) * w1
+    v1 = v1 + ((c1 + e1 * ws1) - v1) * w1
+    v2 = v2 + ((c2 + e2 * ws1) - v2) * w1
+    v3 = v3 + ((c3 + e3 * ws1) - v3) * w1
+    v4 = v4 + ((c4 + e4 * ws1) - v4) * w1
+    v5 = v5 + ((c5 + e5 * ws1) - v5) * w1
+    v6 = v6 + ((c6 + e6 * ws1) - v6) * w1
+    v7 = v7 + ((c7 + e7 * ws1) - v7) * w1
+    v8 = v8 + ((c8 + e8 * ws1) - v8) * w1
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = s2
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = d2
+    return [
+        v0 + ((a0 + b0 * ws2) - v0) * w2,
+        v1 + ((a1 + b1 * ws2) - v1) * w2,
+        v2 + ((a2 + b2 * ws2) - v2) * w2,
+        v3 + ((a3 + b3 * ws2) - v3) * w2,
+        v4 + ((a4 + b4 * ws2) - v4) * w2,
+        v5 + ((a5 + b5 * ws2) - v5) * w2,
+        v6 + ((a6 + b6 * ws2) - v6) * w2,
+        v7 + ((a7 + b7 * ws2) - v7) * w2,
+        v8 + ((a8 + b8 * ws2) - v8) * w2,
+    ]
 
 
 @register_strategy(
