@@ -307,60 +307,32 @@ def _geometry_at(P: Any, px: float, py: float, pz: float, G: Any) -> int:  # pra
         cx = 0.5 * (_py_max(sx0, x0) + _py_min(sx1, x1))
         cy = 0.5 * (_py_max(sy0, y0) + _py_min(sy1, y1))
         cz = 0.5 * (_py_max(sz0, z0) + _py_min(sz1, z1))
-        depth = _py_min(_py_min(_py_min(dxp, dxm), _py_min(dyp, dym)), _py_min(dzp, dzm))
+        depth = _py_min(
+            _py_min(_py_min(dxp, dxm), _py_min(dyp, dym)), _py_min(dzp, dzm)
+        )
         row = G[n]
         row[0] = box
         if depth == dzp:
             row[1], row[2], row[3], row[4], row[5], row[6], row[7] = 2, 1, dzp, z1, cx, cy, z1
         elif depth == dxm:
             row[1], row[2], row[3], row[4], row[5], row[6], row[7] = (
-                0,
-                -1,
-                dxm,
-                x0 - hx,
-                x0,
-                cy,
-                cz,
+                0, -1, dxm, x0 - hx, x0, cy, cz
             )
         elif depth == dxp:
             row[1], row[2], row[3], row[4], row[5], row[6], row[7] = (
-                0,
-                1,
-                dxp,
-                x1 + hx,
-                x1,
-                cy,
-                cz,
+                0, 1, dxp, x1 + hx, x1, cy, cz
             )
         elif depth == dyp:
             row[1], row[2], row[3], row[4], row[5], row[6], row[7] = (
-                1,
-                1,
-                dyp,
-                y1 + hy,
-                cx,
-                y1,
-                cz,
+                1, 1, dyp, y1 + hy, cx, y1, cz
             )
         elif depth == dym:
             row[1], row[2], row[3], row[4], row[5], row[6], row[7] = (
-                1,
-                -1,
-                dym,
-                y0 - hy,
-                cx,
-                y0,
-                cz,
+                1, -1, dym, y0 - hy, cx, y0, cz
             )
         else:
             row[1], row[2], row[3], row[4], row[5], row[6], row[7] = (
-                2,
-                -1,
-                dzm,
-                z0 - length,
-                cx,
-                cy,
-                z0,
+                2, -1, dzm, z0 - length, cx, cy, z0
             )
         n += 1
     return n
@@ -476,15 +448,8 @@ def _coefficients(
         m = base + MEMO_W * slot
         if W[m] == k and W[m + 1] == c and W[m + 2] == ticks:
             return (
-                W[m + 3],
-                W[m + 4],
-                W[m + 5],
-                W[m + 6],
-                W[m + 7],
-                W[m + 8],
-                W[m + 9],
-                W[m + 10],
-                True,
+                W[m + 3], W[m + 4], W[m + 5], W[m + 6], W[m + 7], W[m + 8], W[m + 9],
+                W[m + 10], True,
             )
     row = _lookup(table, P[P_MASS], k, c, ticks)
     if row < 0:
@@ -591,17 +556,8 @@ def _accept(S: Any, A: Any, S_new: Any, A_new: Any) -> None:  # pragma: no cover
 
 @njit(cache=True)
 def _run_one(
-    P: Any,
-    W: Any,
-    N: Any,
-    table: Any,
-    KT: Any,
-    KP: Any,
-    nk: int,
-    S: Any,
-    A: Any,
-    tick: int,
-    scratch: Any,
+    P: Any, W: Any, N: Any, table: Any, KT: Any, KP: Any, nk: int,
+    S: Any, A: Any, tick: int, scratch: Any,
 ) -> bool:  # pragma: no cover - compiled
     """One tick from *tick* (never refined)."""
     S_new, A_new, G, seg = scratch
@@ -614,18 +570,8 @@ def _run_one(
 
 @njit(cache=True)
 def _run_sub(
-    P: Any,
-    W: Any,
-    N: Any,
-    table: Any,
-    KT: Any,
-    KP: Any,
-    nk: int,
-    S: Any,
-    A: Any,
-    tick: int,
-    ticks: int,
-    scratch: Any,
+    P: Any, W: Any, N: Any, table: Any, KT: Any, KP: Any, nk: int,
+    S: Any, A: Any, tick: int, ticks: int, scratch: Any,
 ) -> bool:  # pragma: no cover - compiled
     """*ticks* (at most ``substep_ticks``) from *tick*, a piece with a mode change redone
     tick by tick."""
@@ -648,18 +594,8 @@ def _run_sub(
 
 @njit(cache=True)
 def _run(
-    P: Any,
-    W: Any,
-    N: Any,
-    table: Any,
-    KT: Any,
-    KP: Any,
-    nk: int,
-    S: Any,
-    A: Any,
-    tick: int,
-    ticks: int,
-    scratch: Any,
+    P: Any, W: Any, N: Any, table: Any, KT: Any, KP: Any, nk: int,
+    S: Any, A: Any, tick: int, ticks: int, scratch: Any,
 ) -> bool:  # pragma: no cover - compiled
     """*ticks* from *tick*, split at flange knots, refining pieces whose mode changed (in
     ``substep_ticks`` pieces, those tick by tick). Updates *S* and *A*; False on a miss."""
@@ -903,20 +839,10 @@ def compute_forces(P: Any, W: Any, N: Any, KT: Any, KP: Any) -> None:  # pragma:
 
 @njit(cache=True)
 def step(
-    P: Any,
-    W: Any,
-    N: Any,
-    table: Any,
-    KT: Any,
-    KP: Any,
-    tick: int,
-    x: float,
-    y: float,
-    z: float,
-    append: bool,
-) -> tuple[
-    int, float, float, float, float, float, float, float, float, float, float, float, float
-]:  # pragma: no cover - compiled
+    P: Any, W: Any, N: Any, table: Any, KT: Any, KP: Any,
+    tick: int, x: float, y: float, z: float, append: bool,
+) -> tuple[int, float, float, float, float, float, float, float, float, float, float, float,
+           float]:  # pragma: no cover - compiled
     """The plant's per-cycle call: append the knot (*tick*, x, y, z) if *append*, advance to
     *tick*, and return the status, the loads (contact force, moment, inertial force) and the
     stud position."""
@@ -934,18 +860,10 @@ def step(
     V = W_V
     return (
         OK,
-        W[F + F_CONTACT],
-        W[F + F_CONTACT + 1],
-        W[F + F_CONTACT + 2],
-        W[F + F_MOMENT],
-        W[F + F_MOMENT + 1],
-        W[F + F_MOMENT + 2],
-        W[F + F_INERTIAL],
-        W[F + F_INERTIAL + 1],
-        W[F + F_INERTIAL + 2],
-        W[V],
-        W[V + 1],
-        W[V + 2],
+        W[F + F_CONTACT], W[F + F_CONTACT + 1], W[F + F_CONTACT + 2],
+        W[F + F_MOMENT], W[F + F_MOMENT + 1], W[F + F_MOMENT + 2],
+        W[F + F_INERTIAL], W[F + F_INERTIAL + 1], W[F + F_INERTIAL + 2],
+        W[V], W[V + 1], W[V + 2],
     )
 
 
@@ -980,11 +898,7 @@ def _lookup(table: Any, mass: float, k: float, c: float, ticks: int) -> int:  # 
 
 @njit(cache=True)
 def table_put(
-    table: Any,
-    mass: float,
-    k: float,
-    c: float,
-    ticks: int,
+    table: Any, mass: float, k: float, c: float, ticks: int,
     value: tuple[float, float, float, float, float, float, float, float],
 ) -> None:  # pragma: no cover - compiled
     """Put *value* at its key (emptying the table first when it is half full)."""

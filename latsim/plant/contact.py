@@ -539,7 +539,9 @@ class ContactModel:
         self._view_tick = tick0
         weight = params.distal_mass_kg * params.gravity_m_per_s2
         sag = -weight / params.opr_stiff_n_per_m
-        kernel.init_state(self._P, self._W, self._N, flange[0], flange[1], flange[2] + sag, *flange)
+        kernel.init_state(
+            self._P, self._W, self._N, flange[0], flange[1], flange[2] + sag, *flange
+        )
         # (loads, stud position) of the view, once the fast path has returned them
         self._loads: tuple[Loads, Vec3] | None = None
 
@@ -631,14 +633,7 @@ class ContactModel:
         append = True
         while True:
             out = kernel.step(
-                self._P,
-                self._W,
-                self._N,
-                self._table,
-                self._KT,
-                self._KP,
-                tick,
-                *position,
+                self._P, self._W, self._N, self._table, self._KT, self._KP, tick, *position,
                 append,
             )
             status = out[0]
