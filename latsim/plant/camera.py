@@ -35,7 +35,9 @@ import numpy.typing as npt
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError, DataError
 from latsim.geometry.se3 import PoseLike, as_se3
+from latsim.plant import _camera_kernel as _kernel
 
+IntArray = npt.NDArray[np.int64]
 UInt8Array = npt.NDArray[np.uint8]
 """A BGR image, ``(height, width, 3)`` ``uint8``."""
 
@@ -333,6 +335,11 @@ _SEPARATION_EPS: Final[float] = 1e-7
 
 
 def _draw_order(boxes: _BoxArrays, eye: FloatArray) -> list[int]:
+    """:func:`_draw_order_array` as a list."""
+    return list(_draw_order_array(boxes, eye).tolist())
+
+
+def _draw_order_array(boxes: _BoxArrays, eye: FloatArray) -> IntArray:
     """Painter's order: by layer, then every box that could hide another after it.
 
     If a plane separates two convex boxes, the one on the camera's side can hide the
@@ -344,39 +351,12 @@ def _draw_order(boxes: _BoxArrays, eye: FloatArray) -> list[int]:
     local = (boxes.axes @ (eye - boxes.center)[:, :, None])[:, :, 0]
     outside = np.maximum(np.abs(local) - boxes.half, 0.0)
     # np.linalg.norm(outside, axis=1), spelt out as it computes it (without its overhead)
-    distance = np.sqrt(np.add.reduce(outside * outside, axis=1)).tolist()
-    layer = boxes.layer.tolist()
+    distance = np.sqrt(np.add.reduce(outside * outside, axis=1))
     if n == 1:
-        return [0]
+        return np.zeros(1, np.int64)
     proj = (boxes.axes.reshape(3 * n, 3) @ boxes.corners.reshape(8 * n, 3).T).reshape(n, 3, n, 8)
-    lo, hi = proj.min(axis=3), proj.max(axis=3)  # [owner, axis, box]
-    # the owner's own extent along its axes, (n, 3, 1)
-    own_lo = lo.diagonal(axis1=0, axis2=2).T[:, :, None]
-    own_hi = hi.diagonal(axis1=0, axis2=2).T[:, :, None]
-    cam = (boxes.axes @ eye)[:, :, None]  # [owner, axis, 1]
-    eps = _SEPARATION_EPS
-    # Planes of the owner o against every other box k: o below k, or k below o.
-    o_below, k_below = own_hi <= lo + eps, hi <= own_lo + eps
-    o_first = np.any((o_below & (cam >= lo - eps)) | (k_below & (cam <= hi + eps)), axis=1)
-    k_first = np.any((o_below & (cam <= own_hi + eps)) | (k_below & (cam >= own_lo - eps)), axis=1)
-    first = o_first | k_first.T  # first[p, q]: p must be drawn before q
-    first &= ~first.T  # contradictory pairs (touching along two axes) give no constraint
-    layers = boxes.layer
-    # (no box comes before itself: the diagonal is False either way)
-    first = np.where(layers[:, None] == layers[None, :], first, layers[:, None] < layers[None, :])
-    waiting = first.sum(axis=0).tolist()
-    successors = [[q for q, edge in enumerate(row) if edge] for row in first.tolist()]
-    keys = [(layer[k], -distance[k], k) for k in range(n)]
-    remaining = set(range(n))
-    order: list[int] = []
-    while remaining:
-        ready = [b for b in remaining if waiting[b] == 0] or list(remaining)
-        b = min(ready, key=keys.__getitem__)
-        order.append(b)
-        remaining.discard(b)
-        for q in successors[b]:
-            waiting[q] -= 1
-    return order
+    cam = boxes.axes @ eye  # [owner, axis]
+    return _kernel.draw_order(distance, boxes.layer, proj, cam, _SEPARATION_EPS)
 
 
 def _clip_near(points: list[list[float]], near: float) -> list[list[float]]:
@@ -445,6 +425,7 @@ class CameraRenderer:
         "_moving",
         "_noise",
         "_params",
+        "_polygons",
         "_rng",
         "_static",
     )
@@ -471,6 +452,8 @@ class CameraRenderer:
         # colour and layer; their arrays; those merged after the static ones). A held stud
         # only moves, so its rotated corners, normals and shades are computed once.
         self._moving: tuple[tuple[object, ...], _BoxArrays, _BoxArrays] | None = None
+        # the kernel's output buffers (vertices, vertex counts, faces), grown on demand
+        self._polygons: tuple[npt.NDArray[np.int32], IntArray, IntArray] | None = None
 
     @property
     def params(self) -> CameraParams:
@@ -574,46 +557,27 @@ class CameraRenderer:
         R, eye = T[:3, :3], T[:3, 3]
         # Front faces: the camera is on the outer side of the face's plane.
         visible = np.einsum("bfi,bfi->bf", boxes.normals, boxes.face_centers - eye) < 0.0
-        order = _draw_order(boxes, eye)
+        order = _draw_order_array(boxes, eye)
         cam = (boxes.corners - eye) @ R  # (B, 8, 3) in the camera frame
-        z = cam[..., 2:]
-        in_front = z >= p.near_m
-        # (u, v) = (fx x / z + cx, fy y / z + cy), both at once
-        uv = cam[..., :2] * self._focal / np.where(in_front, z, 1.0) + self._center_array
-        lo, hi = self._guard_arrays
-        inside = (in_front[..., 0] & (uv >= lo).all(axis=-1)) & (uv <= hi).all(axis=-1)
-        fixed = np.rint(np.where(inside[..., None], uv, 0.0) * 16)
-        face_pts = fixed.astype(np.int32).take(_FACES, axis=1)  # (B, 6, 4, 2), C order
-        simple_list = (inside.take(_FACES, axis=1).all(axis=2) & visible).tolist()  # (B, 6)
-        visible_list = visible.tolist()
-        fill = cv2.fillConvexPoly
-        for b in order:
-            colors = boxes.colors[b]
-            box_visible, box_simple = visible_list[b], simple_list[b]
-            for f in range(6):
-                if not box_visible[f]:
-                    continue
-                if box_simple[f]:
-                    pts = face_pts[b, f]
-                else:
-                    clipped = self._clip_face(cam[b, _FACES[f]].tolist())
-                    if clipped is None:
-                        continue
-                    pts = clipped
-                fill(image, pts, colors[f], cv2.LINE_AA, _SHIFT)
-
-    def _clip_face(self, corners_cam: list[list[float]]) -> npt.NDArray[np.int32] | None:
-        p = self._params
-        polygon = _clip_near(corners_cam, p.near_m)
-        if len(polygon) < 3:
-            return None
+        n = 6 * len(boxes)
+        if self._polygons is None or len(self._polygons[1]) < n:
+            self._polygons = (
+                np.empty((n, _kernel.MAX_VERTICES, 2), np.int32),
+                np.empty(n, np.int64),
+                np.empty(n, np.int64),
+            )
+        pts, counts, faces = self._polygons
+        (lo_u, lo_v), (hi_u, hi_v) = self._guard
         cx, cy = self._center
-        uv = [(p.fx * x / z + cx, p.fy * y / z + cy) for x, y, z in polygon]
-        lo, hi = self._guard
-        uv = _clip_rect(uv, lo, hi)
-        if len(uv) < 3:
-            return None
-        return np.asarray(np.rint(np.array(uv) * 16), dtype=np.int32)
+        drawn = _kernel.face_polygons(
+            cam, visible, order, p.near_m, p.fx, p.fy, cx, cy,
+            float(lo_u), float(lo_v), float(hi_u), float(hi_v), pts, counts, faces,
+        )  # fmt: skip
+        colors = boxes.colors
+        fill = cv2.fillConvexPoly
+        for i, (m, face) in enumerate(zip(counts[:drawn].tolist(), faces[:drawn].tolist())):
+            b, f = divmod(face, 6)
+            fill(image, pts[i, :m], colors[b][f], cv2.LINE_AA, _SHIFT)
 
 
 def lap_joint_scene(
