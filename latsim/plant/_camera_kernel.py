@@ -169,6 +169,36 @@ def _clip_rect_edge(
     return m
 
 
+COVER_MARGIN_PX = 4
+"""A polygon covers the image if it contains the image grown by this much on every side:
+its anti-aliased edges then touch no pixel, and filling it paints every pixel its colour."""
+
+
+@njit(cache=True)
+def _covers(pts: Int32s, k: int, m: int, width: int, height: int) -> bool:  # pragma: no cover
+    """Whether polygon *k* (``m`` fixed-point vertices, convex) strictly contains the image
+    rectangle grown by :data:`COVER_MARGIN_PX` (every corner on the same side of every edge)."""
+    lo = -COVER_MARGIN_PX * 16
+    corners_u = (lo, (width - 1 + COVER_MARGIN_PX) * 16)
+    corners_v = (lo, (height - 1 + COVER_MARGIN_PX) * 16)
+    positive = 0
+    negative = 0
+    for i in range(m):
+        j = (i + 1) % m
+        au, av = np.int64(pts[k, i, 0]), np.int64(pts[k, i, 1])
+        eu, ev = np.int64(pts[k, j, 0]) - au, np.int64(pts[k, j, 1]) - av
+        for cu in corners_u:
+            for cv in corners_v:
+                cross = eu * (cv - av) - ev * (cu - au)
+                if cross > 0:
+                    positive += 1
+                elif cross < 0:
+                    negative += 1
+                else:
+                    return False
+    return positive == 0 or negative == 0
+
+
 @njit(cache=True)
 def face_polygons(
     cam: Floats,
@@ -183,6 +213,8 @@ def face_polygons(
     lo_v: float,
     hi_u: float,
     hi_v: float,
+    width: int,
+    height: int,
     pts: Int32s,
     counts: Ints,
     faces: Ints,
@@ -200,7 +232,9 @@ def face_polygons(
     :param pts: out, ``(6 B, MAX_VERTICES, 2)`` polygon vertices.
     :param counts: out, ``(6 B,)`` vertex count of each polygon.
     :param faces: out, ``(6 B,)`` ``6 b + f`` of each polygon's face.
-    :returns: the number of polygons written.
+    :returns: the number of polygons written, less the ones before the last polygon that
+        covers the whole image (see :func:`_covers`): that one is then the first, with
+        ``counts[0]`` negated (-4 for a quad), and can be drawn as a plain fill.
     """
     nb = cam.shape[0]
     inside = np.empty((nb, 8), dtype=np.bool_)
@@ -233,7 +267,7 @@ def face_polygons(
                     pts[count, i, 1] = np.int32(np.rint(uv[b, c, 1] * 16))
                 counts[count] = 4
                 faces[count] = 6 * b + f
-                count += 1
+                count = _keep(pts, counts, faces, count, width, height)
                 continue
             # near plane (Sutherland-Hodgman in the camera frame)
             all_front = True
@@ -278,5 +312,23 @@ def face_polygons(
                 pts[count, i, 1] = np.int32(np.rint(v[i] * 16))
             counts[count] = m
             faces[count] = 6 * b + f
-            count += 1
+            count = _keep(pts, counts, faces, count, width, height)
     return count
+
+
+@njit(cache=True)
+def _keep(
+    pts: Int32s, counts: Ints, faces: Ints, k: int, width: int, height: int
+) -> int:  # pragma: no cover - compiled
+    """Keep polygon *k* just written; the new polygon count. A polygon that covers the
+    image hides every one before it: it moves to slot 0, marked by a negated count."""
+    m = counts[k]
+    if not _covers(pts, k, m, width, height):
+        return k + 1
+    if k > 0:
+        for i in range(m):
+            pts[0, i, 0] = pts[k, i, 0]
+            pts[0, i, 1] = pts[k, i, 1]
+        faces[0] = faces[k]
+    counts[0] = -m
+    return 1

@@ -427,6 +427,7 @@ class CameraRenderer:
         "_params",
         "_polygons",
         "_rng",
+        "_solids",
         "_static",
     )
 
@@ -454,6 +455,7 @@ class CameraRenderer:
         self._moving: tuple[tuple[object, ...], _BoxArrays, _BoxArrays] | None = None
         # the kernel's output buffers (vertices, vertex counts, faces), grown on demand
         self._polygons: tuple[npt.NDArray[np.int32], IntArray, IntArray] | None = None
+        self._solids: dict[tuple[int, ...], UInt8Array] = {}
 
     @property
     def params(self) -> CameraParams:
@@ -550,6 +552,21 @@ class CameraRenderer:
             self._noise = (positive, part.astype(np.uint8))
         return self._noise
 
+    def _solid(self, color: tuple[float, float, float]) -> UInt8Array:
+        """An image of one colour: what OpenCV paints for the float *color* (``saturate_cast``
+        of each channel: round half to even, clamp to 0..255). Kept per colour: broadcasting
+        a pixel into an image costs about a millisecond in numpy, copying one 10 us."""
+        key = tuple(min(max(int(np.rint(c)), 0), 255) for c in color)
+        solid = self._solids.get(key)
+        if solid is None:
+            p = self._params
+            solid = np.empty((p.height, p.width, 3), np.uint8)
+            solid[:] = key
+            if len(self._solids) >= 16:
+                self._solids.clear()
+            self._solids[key] = solid
+        return solid
+
     def _draw(self, image: UInt8Array, T: FloatArray, boxes: _BoxArrays) -> None:
         if len(boxes) == 0:
             return
@@ -571,12 +588,18 @@ class CameraRenderer:
         cx, cy = self._center
         drawn = _kernel.face_polygons(
             cam, visible, order, p.near_m, p.fx, p.fy, cx, cy,
-            float(lo_u), float(lo_v), float(hi_u), float(hi_v), pts, counts, faces,
+            float(lo_u), float(lo_v), float(hi_u), float(hi_v), p.width, p.height,
+            pts, counts, faces,
         )  # fmt: skip
         colors = boxes.colors
         fill = cv2.fillConvexPoly
         for i, (m, face) in enumerate(zip(counts[:drawn].tolist(), faces[:drawn].tolist())):
             b, f = divmod(face, 6)
+            if m < 0:
+                # a face that covers the image (the floor, seen from above): what filling
+                # it paints, every pixel its colour rounded as OpenCV rounds a Scalar
+                np.copyto(image, self._solid(colors[b][f]))
+                continue
             fill(image, pts[i, :m], colors[b][f], cv2.LINE_AA, _SHIFT)
 
 
