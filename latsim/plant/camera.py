@@ -359,53 +359,6 @@ def _draw_order_array(boxes: _BoxArrays, eye: FloatArray) -> IntArray:
     return _kernel.draw_order(distance, boxes.layer, proj, cam, _SEPARATION_EPS)
 
 
-def _clip_near(points: list[list[float]], near: float) -> list[list[float]]:
-    """Sutherland-Hodgman: the part of a polygon (camera frame) with z >= near."""
-    if all(point[2] >= near for point in points):
-        return points
-    out: list[list[float]] = []
-    count = len(points)
-    for i in range(count):
-        a, b = points[i], points[(i + 1) % count]
-        a_in, b_in = a[2] >= near, b[2] >= near
-        if a_in:
-            out.append(a)
-        if a_in != b_in:
-            s = (near - a[2]) / (b[2] - a[2])
-            out.append([a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1]), near])
-    return out
-
-
-def _clip_rect(points: list[Point2], lo: Point2, hi: Point2) -> list[Point2]:
-    """Sutherland-Hodgman against the rectangle ``lo <= (u, v) <= hi``.
-
-    An edge that every point is inside of changes nothing and is skipped.
-    """
-    for axis, bound, keep_below in (
-        (0, lo[0], False),
-        (0, hi[0], True),
-        (1, lo[1], False),
-        (1, hi[1], True),
-    ):
-        if not points:
-            break
-        inside = [(pt[axis] <= bound if keep_below else pt[axis] >= bound) for pt in points]
-        if all(inside):
-            continue
-        out: list[tuple[float, float]] = []
-        count = len(points)
-        for i in range(count):
-            a, b = points[i], points[(i + 1) % count]
-            a_in, b_in = inside[i], inside[(i + 1) % count]
-            if a_in:
-                out.append(a)
-            if a_in != b_in:
-                s = (bound - a[axis]) / (b[axis] - a[axis])
-                out.append((a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1])))
-        points = out
-    return points
-
-
 class CameraRenderer:
     """Renders a fixed scene, plus boxes that move, from camera poses.
 
@@ -429,6 +382,7 @@ class CameraRenderer:
         "_rng",
         "_solids",
         "_static",
+        "_static_boxes",
     )
 
     def __init__(
@@ -437,7 +391,8 @@ class CameraRenderer:
         self._params = params
         self._rng = rng
         self._light = np.array(params.light_direction)
-        self._static = _BoxArrays(tuple(scene), self._light, params.ambient)
+        self._static_boxes = tuple(scene)
+        self._static = _BoxArrays(self._static_boxes, self._light, params.ambient)
         self._background: UInt8Array = np.empty((params.height, params.width, 3), np.uint8)
         self._background[:] = params.background
         w, h = params.width, params.height

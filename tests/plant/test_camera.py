@@ -14,8 +14,6 @@ from latsim.plant.camera import (
     CameraRenderer,
     QRMonitor,
     _BoxArrays,
-    _clip_near,
-    _clip_rect,
     _draw_order,
     held_stud_box,
     lap_joint_scene,
@@ -365,19 +363,81 @@ def reference_clip_rect(
     return points
 
 
-def test_polygon_clipping_equals_clipping_against_every_edge() -> None:
-    rng = np.random.default_rng(3)
-    lo, hi = (-320, -240), (640.0, 480.0)
-    for _ in range(400):
-        n = int(rng.integers(3, 8))
-        scale = float(rng.choice([100.0, 400.0, 2000.0]))
-        quad = [tuple(v) for v in (rng.normal(160.0, scale, (n, 2))).tolist()]
-        assert _clip_rect(list(quad), lo, hi) == reference_clip_rect(list(quad), lo, hi)
-        corners = rng.normal(0.0, 1.0, (n, 3)).tolist()
-        if rng.random() < 0.3:
-            for c in corners:
-                c[2] = abs(c[2]) + 0.02  # all in front: returned as they are
-        assert _clip_near(corners, 0.01) == reference_clip_near(corners, 0.01)
+def reference_draw(r: CameraRenderer, T: np.ndarray, dynamic: tuple[Box, ...]) -> np.ndarray:
+    """The frame without effects as the renderer drew it in Python (before the compiled
+    polygons): every front face in painter's order, anti-aliased by OpenCV; faces that
+    leave the guard band or cross the near plane clipped edge by edge."""
+    p = r.params
+    light = np.array(p.light_direction)
+    scene = [*r._static_boxes, *dynamic]
+    image = np.empty((p.height, p.width, 3), np.uint8)
+    image[:] = p.background
+    if not scene:
+        return image
+    boxes = _BoxArrays(scene, light, p.ambient)
+    R, eye = T[:3, :3], T[:3, 3]
+    visible = np.einsum("bfi,bfi->bf", boxes.normals, boxes.face_centers - eye) < 0.0
+    cam = (boxes.corners - eye) @ R
+    cx, cy = p.principal_point()
+    lo, hi = (-p.width, -p.height), (2.0 * p.width, 2.0 * p.height)
+    for b in reference_draw_order(boxes, eye):
+        for f, face in enumerate(FACES):
+            if not visible[b, f]:
+                continue
+            polygon = reference_clip_near(cam[b, face].tolist(), p.near_m)
+            if len(polygon) < 3:
+                continue
+            uv = [(p.fx * x / z + cx, p.fy * y / z + cy) for x, y, z in polygon]
+            uv = reference_clip_rect(uv, lo, hi)
+            if len(uv) < 3:
+                continue
+            pts = np.asarray(np.rint(np.array(uv) * 16), dtype=np.int32)
+            cv2.fillConvexPoly(image, pts, boxes.colors[b][f], cv2.LINE_AA, 4)
+    return image
+
+
+FACES = [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]]
+
+
+def test_compiled_polygons_draw_what_clipping_every_face_in_python_draws() -> None:
+    """The kernel's polygons (unclipped quads, faces cut by the near plane and the guard
+    band, a floor that covers the image painted as a plain copy) against the Python path."""
+    rng = np.random.default_rng(11)
+    scenes = [lap_joint_scene(), lap_joint_scene(yaw_rad=0.4), ()]
+    scenes += [tuple(random_boxes(rng, int(rng.integers(1, 7)))) for _ in range(12)]
+    covered = 0
+    for k, scene in enumerate(scenes):
+        r = renderer(scene)
+        for _ in range(8):
+            if k < 2:  # above the slot, near enough that boxes cross the near plane
+                T = ABOVE_SLOT.copy()
+                T[:3, 3] = rng.normal(0.0, 0.12, 3) + (0.05, 0.05, 0.1)
+            else:
+                T = look_at(tuple(rng.normal(0.0, 0.5, 3)), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+            T_stud = np.eye(4)
+            T_stud[:3, 3] = rng.normal(0.0, 0.1, 3)
+            dynamic = (held_stud_box(T_stud, length_m=0.3),) if rng.random() < 0.7 else ()
+            got = r.render(T, dynamic, effects=False)
+            want = reference_draw(r, T, dynamic)
+            covered += int(r._polygons is not None and r._polygons[1][0] < 0)
+            np.testing.assert_array_equal(got, want)
+    assert covered >= 8  # the floor-covers-the-image path was taken
+
+
+@pytest.mark.parametrize("beyond_px", [-2.5, -0.6, 0.0, 0.4, 1.3, 2.2, 3.1, 3.9, 4.6, 6.0])
+def test_a_face_just_larger_than_the_image_is_drawn_as_opencv_draws_it(beyond_px: float) -> None:
+    """A square seen from straight above, its edges *beyond_px* outside the image border:
+    a plain copy only where the anti-aliased edges cannot reach a pixel."""
+    p = CameraParams()
+    height = 0.5
+    half_u = (p.width - 1 + beyond_px - p.cx) * height / p.fx  # type: ignore[operator]
+    half_v = (p.height - 1 + beyond_px - p.cy) * height / p.fy  # type: ignore[operator]
+    scene = (Box((0.0, 0.0, -0.005), (2 * half_u, 2 * half_v, 0.01), color=(90, 100, 110)),)
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # looking down, image x along world x
+    T[:3, 3] = (0.0, 0.0, height)
+    r = renderer(scene)
+    np.testing.assert_array_equal(r.render(T, effects=False), reference_draw(r, T, ()))
 
 
 @pytest.mark.parametrize("noise_std", [2.5, 0.4, 90.0, 400.0])
