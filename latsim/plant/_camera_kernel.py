@@ -93,10 +93,8 @@ def draw_order(
     edges = np.zeros((n, n), dtype=np.bool_)
     for p in range(n):
         for q in range(n):
-            if layer[p] == layer[q]:
-                edge = first[p, q] and not first[q, p]
-            else:
-                edge = layer[p] < layer[q]
+            same = layer[p] == layer[q]
+            edge = (first[p, q] and not first[q, p]) if same else layer[p] < layer[q]
             edges[p, q] = edge
             if edge:
                 waiting[q] += 1
@@ -126,9 +124,9 @@ def draw_order(
 
 
 @njit(cache=True)
-def _project(x: float, y: float, z: float, fx: float, fy: float, cx: float, cy: float) -> tuple[
-    float, float
-]:  # pragma: no cover - compiled
+def _project(
+    x: float, y: float, z: float, fx: float, fy: float, cx: float, cy: float
+) -> tuple[float, float]:  # pragma: no cover - compiled
     return x * fx / z + cx, y * fy / z + cy
 
 
@@ -156,10 +154,7 @@ def _clip_rect_edge(
             ov[m] = v[i]
             m += 1
         if a_in != b_in:
-            if axis == 0:
-                s = (bound - u[i]) / (u[j] - u[i])
-            else:
-                s = (bound - v[i]) / (v[j] - v[i])
+            s = (bound - u[i]) / (u[j] - u[i]) if axis == 0 else (bound - v[i]) / (v[j] - v[i])
             ou[m] = u[i] + s * (u[j] - u[i])
             ov[m] = v[i] + s * (v[j] - v[i])
             m += 1
@@ -244,10 +239,10 @@ def face_polygons(
             z = cam[b, c, 2]
             ok = z >= near
             if ok:
-                u, v = _project(cam[b, c, 0], cam[b, c, 1], z, fx, fy, cx, cy)
-                uv[b, c, 0] = u
-                uv[b, c, 1] = v
-                ok = u >= lo_u and v >= lo_v and u <= hi_u and v <= hi_v
+                pu, pv = _project(cam[b, c, 0], cam[b, c, 1], z, fx, fy, cx, cy)
+                uv[b, c, 0] = pu
+                uv[b, c, 1] = pv
+                ok = pu >= lo_u and pv >= lo_v and pu <= hi_u and pv <= hi_v
             inside[b, c] = ok
     px = np.empty((MAX_VERTICES, 3))
     u = np.empty(MAX_VERTICES)

@@ -548,7 +548,9 @@ class CameraRenderer:
         )  # fmt: skip
         colors = boxes.colors
         fill = cv2.fillConvexPoly
-        for i, (m, face) in enumerate(zip(counts[:drawn].tolist(), faces[:drawn].tolist())):
+        for i, (m, face) in enumerate(
+            zip(counts[:drawn].tolist(), faces[:drawn].tolist(), strict=True)
+        ):
             b, f = divmod(face, 6)
             if m < 0:
                 # a face that covers the image (the floor, seen from above): what filling
@@ -556,6 +558,20 @@ class CameraRenderer:
                 np.copyto(image, self._solid(colors[b][f]))
                 continue
             fill(image, pts[i, :m], colors[b][f], cv2.LINE_AA, _SHIFT)
+
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's on-disk cache) the renderer's kernels now by drawing
+    the lap joint with a held stud from above, near enough to cut the near plane: a parent
+    calls it before forking workers, which then inherit them."""
+    r = CameraRenderer(CameraParams(), lap_joint_scene(), np.random.default_rng(0))
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T_stud = np.eye(4)
+    for height in (0.3, 0.005):
+        T[:3, 3] = (-0.1, 0.0, height)
+        T_stud[:3, 3] = (-0.1, 0.0, height - 0.2)
+        r.render(T, (held_stud_box(T_stud),), effects=False)
 
 
 def lap_joint_scene(

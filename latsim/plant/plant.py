@@ -29,6 +29,7 @@ import numpy as np
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError
 from latsim.geometry import gravity_wrench_in_sensor_batch
+from latsim.plant import camera as _camera
 from latsim.plant import contact as _contact
 from latsim.plant import controller as _controller
 from latsim.plant import ft_sensor as _ft_sensor
@@ -326,8 +327,10 @@ class Plant:
 
 def compile_kernels() -> None:
     """Compile (or load from numba's on-disk cache) every compiled kernel of the plant now:
-    the controller's motion, the contact integration and the F/T sensor's. A parent calls
-    it before forking workers, which then inherit them instead of each compiling them."""
+    the controller's motion, the contact integration, the F/T sensor's and the camera's. A
+    parent calls it before forking workers, which then inherit them instead of each
+    compiling them."""
+    _camera.compile_kernels()
     _controller.compile_kernels()
     _contact.compile_kernels()
     _ft_sensor.compile_kernels()

@@ -411,7 +411,7 @@ def test_compiled_polygons_draw_what_clipping_every_face_in_python_draws() -> No
         for _ in range(8):
             if k < 2:  # above the slot, near enough that boxes cross the near plane
                 T = ABOVE_SLOT.copy()
-                T[:3, 3] = rng.normal(0.0, 0.12, 3) + (0.05, 0.05, 0.1)
+                T[:3, 3] = rng.normal(0.0, 0.12, 3) + np.array((0.05, 0.05, 0.1))
             else:
                 T = look_at(tuple(rng.normal(0.0, 0.5, 3)), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
             T_stud = np.eye(4)
