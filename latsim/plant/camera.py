@@ -19,6 +19,13 @@ separates them (a face plane of either box); the rest by distance, far first. Th
 exact for boxes that do not interpenetrate and are separated by a face plane, which holds
 for the adjacent and stacked boxes of the lap joint and for a held stud that is not inside
 the timber.
+
+The order and the clipped fixed-point polygons of the front faces come from compiled
+kernels (:mod:`latsim.plant._camera_kernel`, numba, cached on disk; :func:`compile_kernels`
+before forking); the products numpy computes with BLAS stay in numpy, so every frame is
+byte-identical to the Python path (tests/plant/test_camera_frames.py). A face that covers
+the whole image with its edges well outside it (the floor seen from above) is painted as a
+copy of a one-colour image, which is what OpenCV's anti-aliased fill of it paints.
 """
 
 from __future__ import annotations
@@ -370,10 +377,7 @@ class CameraRenderer:
     __slots__ = (
         "_background",
         "_center",
-        "_center_array",
-        "_focal",
         "_guard",
-        "_guard_arrays",
         "_light",
         "_moving",
         "_noise",
@@ -401,9 +405,6 @@ class CameraRenderer:
         self._guard: tuple[Point2, Point2] = ((-w, -h), (2.0 * w, 2.0 * h))
         self._noise: tuple[UInt8Array, UInt8Array] | None = None
         self._center = params.principal_point()
-        self._center_array = np.array(self._center)
-        self._focal = np.array((params.fx, params.fy))
-        self._guard_arrays = (np.array(self._guard[0], float), np.array(self._guard[1], float))
         # The dynamic boxes of the last frame, less their positions: (their size, rotation,
         # colour and layer; their arrays; those merged after the static ones). A held stud
         # only moves, so its rotated corners, normals and shades are computed once.
