@@ -32,6 +32,23 @@ gamma_{2n+3} B``. A row ``r`` the search left out has ``t_r >= t_c`` for every c
 farthest candidate is within ``2T`` of the ``k``-th. The check uses twice ``2T``, which also
 covers the rounding of ``M``, ``Q`` and the comparison, plus ``8 n`` smallest subnormals
 for products that underflow.
+
+The proof needs only ``|s_r - t_r - K| <= T`` for every row, with ``K`` the same for all rows
+of one query, so two cheaper searches fit it with their own ``T`` (each from the same
+``B``), and the check above keeps the output the rule's whatever the search:
+
+- Working set: the product runs in float32 on a float32 copy of the embedded rows (half the
+  bytes the query reads; the rows are pushed out of cache between queries inside a
+  rollout). Rounding both operands to float32 and the float32 dot product put each product
+  within ``gamma32_{n+2} |e| |q|`` of ``e.q`` (``gamma32`` with ``u = eps32 / 2``), so ``T =
+  (gamma32_{n+3} + gamma_{n+1} + gamma_{n+2}) B``, plus ``16 (n + 3) (1 + sqrt(B))``
+  smallest float32 subnormals for underflow. Used when no product can overflow (``|q|`` and
+  ``sqrt(M) |q|`` below ``1e30``), the float64 product otherwise.
+- A repeated block: when the largest modality block of the query (the HOG of a rollout
+  without camera, a constant) has the same bits as the previous query's, the rule's terms of
+  that block are summed once per row for that value, and the search is ``t = (|e_rest|^2 +
+  sum_block (e_j - q_j)^2) - 2 e_rest.q_rest``: a product over the other ``n_rest``
+  dimensions only (15 for the paper's layout). ``T = (gamma_{n+3} + gamma_{n+2}) B``.
 """
 
 from __future__ import annotations
@@ -86,8 +103,16 @@ PAPER_DT = 0.1
 _EXTRA_CANDIDATES = 16
 _EPS = float(np.finfo(np.float64).eps)
 _SMALLEST_SUBNORMAL = float(np.finfo(np.float64).smallest_subnormal)
+_EPS32 = float(np.finfo(np.float32).eps)
+_SMALLEST_SUBNORMAL32 = float(np.finfo(np.float32).smallest_subnormal)
 _BLAS_LIMIT_LOCK = threading.Lock()
 """Held while a query limits BLAS to one thread (the limit is process-wide)."""
+
+
+def _gamma(m: int, eps: float) -> float:
+    """``gamma_m = m u / (1 - m u)`` with ``u = eps / 2``: the bound of ``m`` roundings."""
+    mu = m * eps / 2.0
+    return mu / (1.0 - mu)
 
 
 def _training_array(value: Any, name: str, ndim: int) -> FloatArray:
@@ -221,6 +246,32 @@ class KNNPolicy:
         self._tolerance_factor = 2.0 * (2 * obs_dim + 3) * _EPS
         self._tolerance_floor = 8.0 * obs_dim * _SMALLEST_SUBNORMAL
         self._n_candidates = min(n_samples, self._k + _EXTRA_CANDIDATES)
+        # The float32 search (module docstring, "Working set"): half the bytes per query.
+        embedded32 = embedded.astype(np.float32)
+        self._embedded32: npt.NDArray[np.float32] | None = (
+            embedded32 if bool(np.isfinite(embedded32).all()) else None
+        )
+        self._tolerance_factor32 = 4.0 * (
+            _gamma(obs_dim + 3, _EPS32) + _gamma(obs_dim + 1, _EPS) + _gamma(obs_dim + 2, _EPS)
+        )
+        self._tolerance_floor32 = 16.0 * (obs_dim + 3) * _SMALLEST_SUBNORMAL32
+        # The repeated-block search (module docstring): the largest modality block, if the
+        # layout has others, whose value a query may repeat (a camera-less rollout's HOG).
+        self._block: slice | None = None
+        if len(layout.sizes) > 1:
+            largest = max(layout.names, key=layout.modality_dim)
+            block = layout.slice(largest)
+            rest = np.ones(obs_dim, dtype=bool)
+            rest[block] = False
+            self._block = block
+            self._rest_index = np.flatnonzero(rest)
+            embedded_rest = np.ascontiguousarray(embedded[:, self._rest_index])
+            embedded_rest.setflags(write=False)
+            self._embedded_rest = embedded_rest
+            self._rest_sq_norms = np.einsum("ij,ij->i", embedded_rest, embedded_rest)
+        self._tolerance_factor_block = 4.0 * (_gamma(obs_dim + 3, _EPS) + _gamma(obs_dim + 2, _EPS))
+        self._seen_block: FloatArray | None = None
+        self._block_base: FloatArray | None = None
         blas = ThreadpoolController().select(user_api="blas")
         self._blas_libraries = tuple(blas.lib_controllers)
 
@@ -362,14 +413,57 @@ class KNNPolicy:
         result: FloatArray = differences.sum(axis=1)
         return result
 
+    def _search_values(self, query: FloatArray) -> tuple[FloatArray, float]:
+        """Every row's search value ``t`` and the check's tolerance ``4T`` (module docstring).
+
+        Called with the BLAS limit held.
+        """
+        block = self._block
+        if block is not None:
+            query_block = query[block]
+            seen = self._seen_block
+            if seen is not None and np.array_equal(seen, query_block):
+                base = self._block_base
+                if base is None:
+                    # The block's rule terms of every row, once per repeated block value.
+                    differences = self._embedded[:, block] - query_block
+                    np.square(differences, out=differences)
+                    base = self._rest_sq_norms + differences.sum(axis=1)
+                    self._block_base = base
+                query_rest = query[self._rest_index]
+                values = base - 2.0 * (self._embedded_rest @ query_rest)
+                query_sq_norm = float(query_rest @ query_rest) + float(query_block @ query_block)
+                root_b = self._max_norm + math.sqrt(query_sq_norm)
+                tolerance = self._tolerance_factor_block * root_b * root_b + self._tolerance_floor
+                return values, tolerance
+            self._seen_block = query_block.copy()
+            self._block_base = None
+        query_sq_norm = float(query @ query)
+        root_q = math.sqrt(query_sq_norm)
+        embedded32 = self._embedded32
+        # float32 only where no product can overflow (NaN/inf bounds fail the check anyway)
+        if embedded32 is not None and root_q < 1e30 and self._max_norm * root_q < 1e30:
+            products = (embedded32 @ query.astype(np.float32)).astype(np.float64)
+            root_b = self._max_norm + root_q
+            tolerance = self._tolerance_factor32 * root_b * root_b + self._tolerance_floor32 * (
+                1.0 + root_b
+            )
+        else:
+            products = self._embedded @ query
+            root_b = self._max_norm + root_q
+            tolerance = self._tolerance_factor * root_b * root_b + self._tolerance_floor
+        np.multiply(products, -2.0, out=products)
+        products += self._sq_norms
+        return products, tolerance
+
     def _candidates(self, query: FloatArray) -> tuple[IntArray, float]:
-        """The search: ``k + 16`` rows with the smallest ``|e|^2 - 2 e.q``, and ``|q|^2``."""
+        """The search: ``k + 16`` rows with the smallest search value, and the tolerance."""
         # One BLAS thread (a process-wide limit, restored on exit): multi-threaded, the product
         # waits for preempted threads whenever the cores are shared (process-pool sweeps, the
         # real-time runner's other threads). N = 2600 on 2 cores, the other one busy: p50 16 ms
-        # against 1 ms on one thread. The limit itself costs 20-50 us per call. The lock
-        # keeps concurrent queries from saving each other's limit as the value to restore
-        # (which would leave BLAS single-threaded for good).
+        # against 1 ms on one thread. The lock keeps concurrent queries from saving each
+        # other's limit as the value to restore (which would leave BLAS single-threaded for
+        # good), and guards the repeated-block cache.
         # threadpoolctl's limit() context costs 20-180 us per call (it re-reads every
         # library's info); its two calls per library, get and set, cost about 1 us each.
         with _BLAS_LIMIT_LOCK:
@@ -379,16 +473,14 @@ class KNNPolicy:
                 if threads != 1:
                     library.set_num_threads(1)
             try:
-                products = self._embedded @ query
-                query_sq_norm = float(query @ query)
+                values, tolerance = self._search_values(query)
             finally:
                 for library, threads in zip(libraries, saved, strict=True):
                     if threads != 1:
                         library.set_num_threads(threads)
-        approximate = self._sq_norms - 2.0 * products
-        candidates = np.argpartition(approximate, self._n_candidates - 1)
+        candidates = np.argpartition(values, self._n_candidates - 1)
         found: IntArray = candidates[: self._n_candidates]
-        return found, query_sq_norm
+        return found, tolerance
 
     def neighbours(self, vector: Any) -> IntArray:
         """Training indices of the ``k`` neighbours of an observation vector, nearest first.
@@ -397,11 +489,9 @@ class KNNPolicy:
         """
         query = self.embed(vector)
         if self._n_candidates < self.n_samples:
-            candidates, query_sq_norm = self._candidates(query)
+            candidates, tolerance = self._candidates(query)
             squared = self._squared_distances(candidates, query)
             order = np.lexsort((candidates, squared))
-            root_b = self._max_norm + math.sqrt(query_sq_norm)
-            tolerance = self._tolerance_factor * root_b * root_b + self._tolerance_floor
             # False for a NaN or infinite bound too: then every row is ranked.
             if squared[order[-1]] > squared[order[self._k - 1]] + tolerance:
                 found: IntArray = candidates[order[: self._k]]

@@ -148,7 +148,7 @@ def test_the_rule_holds_whichever_tied_rows_the_search_proposes(
     def highest_ties_first(query: np.ndarray) -> tuple[np.ndarray, float]:
         """A search that proposes the 21 tied rows with the highest indices."""
         assert query.shape == (layout.dim,)
-        return np.arange(79, 58, -1), float(query @ query)
+        return np.arange(79, 58, -1), 0.0
 
     monkeypatch.setattr(policy, "_candidates", highest_ties_first)
     assert policy.neighbours(observations[30]).tolist() == [30, 31, 32, 33, 34]
