@@ -109,6 +109,25 @@ _BLAS_LIMIT_LOCK = threading.Lock()
 """Held while a query limits BLAS to one thread (the limit is process-wide)."""
 
 
+def _numpy_blas_libraries() -> tuple[Any, ...]:
+    """threadpoolctl's controllers of the BLAS numpy's products call, all BLAS if unknown.
+
+    Other packages load their own BLAS (scipy, scikit-learn) that numpy never calls; limiting
+    them too costs about 2 us per library per query. numpy's own is the one its wheel ships
+    (``numpy.libs`` beside the package, or inside it); a numpy linked against a system BLAS
+    (conda, distributions) matches none, and then every BLAS is limited.
+    """
+    libraries = tuple(ThreadpoolController().select(user_api="blas").lib_controllers)
+    package = Path(np.__file__).resolve().parent
+    homes = (package, package.parent / "numpy.libs")
+    own = tuple(
+        library
+        for library in libraries
+        if any(Path(library.filepath).resolve().is_relative_to(home) for home in homes)
+    )
+    return own if own else libraries
+
+
 def _gamma(m: int, eps: float) -> float:
     """``gamma_m = m u / (1 - m u)`` with ``u = eps / 2``: the bound of ``m`` roundings."""
     mu = m * eps / 2.0
@@ -247,7 +266,8 @@ class KNNPolicy:
         self._tolerance_floor = 8.0 * obs_dim * _SMALLEST_SUBNORMAL
         self._n_candidates = min(n_samples, self._k + _EXTRA_CANDIDATES)
         # The float32 search (module docstring, "Working set"): half the bytes per query.
-        embedded32 = embedded.astype(np.float32)
+        with np.errstate(over="ignore"):  # rows beyond float32 range: the float64 search
+            embedded32 = embedded.astype(np.float32)
         self._embedded32: npt.NDArray[np.float32] | None = (
             embedded32 if bool(np.isfinite(embedded32).all()) else None
         )
@@ -264,16 +284,22 @@ class KNNPolicy:
             rest = np.ones(obs_dim, dtype=bool)
             rest[block] = False
             self._block = block
-            self._rest_index = np.flatnonzero(rest)
-            embedded_rest = np.ascontiguousarray(embedded[:, self._rest_index])
+            index = np.flatnonzero(rest)
+            contiguous = bool(np.all(np.diff(index) == 1))
+            # a slice where the other blocks are contiguous (the paper's layout): no gather
+            self._rest_index: slice | IntArray = (
+                slice(int(index[0]), int(index[-1]) + 1) if contiguous else index
+            )
+            # column-major: BLAS runs the product down long columns (7 against 11 us at
+            # N = 2535, 15 columns)
+            embedded_rest = np.asfortranarray(embedded[:, self._rest_index])
             embedded_rest.setflags(write=False)
             self._embedded_rest = embedded_rest
             self._rest_sq_norms = np.einsum("ij,ij->i", embedded_rest, embedded_rest)
         self._tolerance_factor_block = 4.0 * (_gamma(obs_dim + 3, _EPS) + _gamma(obs_dim + 2, _EPS))
         self._seen_block: FloatArray | None = None
         self._block_base: FloatArray | None = None
-        blas = ThreadpoolController().select(user_api="blas")
-        self._blas_libraries = tuple(blas.lib_controllers)
+        self._blas_libraries = _numpy_blas_libraries()
 
     @classmethod
     def fit(
@@ -407,7 +433,7 @@ class KNNPolicy:
         if rows is None:
             differences = self._embedded - query
         else:
-            differences = self._embedded[rows]
+            differences = np.take(self._embedded, rows, axis=0)
             differences -= query
         np.square(differences, out=differences)
         result: FloatArray = differences.sum(axis=1)
@@ -514,7 +540,9 @@ class KNNPolicy:
                 f"got {observation.anchor.shape}"
             )
         chosen = self.neighbours(observation.vector)
-        mean = self._normalised_actions[chosen].mean(axis=0)
+        # ndarray.mean without its Python wrapper: the same sum, divided by the count
+        mean = np.add.reduce(np.take(self._normalised_actions, chosen, axis=0), axis=0)
+        np.true_divide(mean, len(chosen), out=mean)
         # an Observation's anchor is a read-only finite float64 vector, checked above
         return ActionChunk.of_checked(
             observation.t_obs,

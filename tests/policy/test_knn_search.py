@@ -209,3 +209,96 @@ def test_concurrent_queries_leave_the_blas_thread_count_as_it_was() -> None:
     if max(before) < 2:
         pytest.skip("BLAS runs on one thread here: there is no limit to restore")
     assert after == before
+
+
+@given(
+    st.integers(0, 2**32 - 1),
+    st.integers(30, 150),
+    st.lists(st.sampled_from(["same block", "new block", "training row"]), min_size=2, max_size=6),
+)
+def test_queries_that_repeat_the_largest_block_follow_the_rule(
+    seed: int, n_rows: int, steps: list[str]
+) -> None:
+    # A camera-less rollout: the image block of every query is the same constant, so the
+    # search runs over the other blocks with the image terms summed once per row. Blocks
+    # that change, return, or equal a training row's exercise the cache's resets.
+    rng = np.random.default_rng(seed)
+    layout = ObservationLayout.of(("pose", 3), ("wrench", 2), ("image", 30))
+    distinct = rng.normal(size=(n_rows // 2 + 1, layout.dim)) * rng.uniform(0.1, 10.0, layout.dim)
+    observations = distinct[rng.integers(0, len(distinct), size=n_rows)]
+    policy = KNNPolicy.fit(observations, rng.normal(size=(n_rows, 2, 3)), layout)
+    embedded = np.stack([policy.embed(row) for row in observations])
+    block = layout.slice("image")
+    image = np.zeros(30)
+    for step in steps:
+        query = observations[rng.integers(n_rows)] + 1e-3 * rng.normal(size=layout.dim)
+        if step == "new block":
+            image = rng.normal(size=30)
+        elif step == "training row":
+            query = observations[rng.integers(n_rows)].copy()
+            image = query[block].copy()
+        for _ in range(2):  # the second query with this block takes the repeated-block search
+            query[block] = image
+            found = policy.neighbours(query).tolist()
+            assert found == ranked_neighbours(embedded, policy.embed(query), policy.k)
+
+
+def test_the_repeated_block_search_reads_only_the_other_blocks(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # Once the block repeats, the search must not read the full-width rows (the point of
+    # it: 15 of 615 columns per query without camera). With the full-width search's inputs
+    # poisoned, a search that still used them would propose arbitrary candidates and fall
+    # back to ranking every row.
+    rng = np.random.default_rng(3)
+    layout = ObservationLayout.of(("pose", 9), ("wrench", 6), ("image", 60))
+    observations = rng.normal(size=(200, layout.dim))
+    policy = KNNPolicy.fit(observations, rng.normal(size=(200, 2, 9)), layout)
+    query = observations[7] + 0.01 * rng.normal(size=layout.dim)
+    query[15:] = 0.0
+    expected = policy.neighbours(query).tolist()
+    policy.neighbours(query)  # the block repeats: its terms are summed here, once
+    monkeypatch.setattr(policy, "_sq_norms", np.full_like(policy._sq_norms, np.nan))
+    monkeypatch.setattr(policy, "_embedded32", None, raising=False)
+    full_rankings: list[None] = []
+    rule = policy._squared_distances
+
+    def spy(rows: np.ndarray | None, embedded_query: np.ndarray) -> np.ndarray:
+        if rows is None:
+            full_rankings.append(None)
+        return rule(rows, embedded_query)
+
+    monkeypatch.setattr(policy, "_squared_distances", spy)
+    for _ in range(3):
+        assert policy.neighbours(query).tolist() == expected
+    assert full_rankings == []
+
+
+@pytest.mark.parametrize("scale", [1e35, 1e200])
+def test_queries_beyond_float32_range_follow_the_rule(scale: float) -> None:
+    # Products that would overflow float32 go to the float64 search.
+    rng = np.random.default_rng(4)
+    layout = ObservationLayout.of(("pose", 3), ("image", 40))
+    observations = rng.normal(size=(120, layout.dim))
+    policy = KNNPolicy.fit(observations, rng.normal(size=(120, 2, 3)), layout)
+    embedded = np.stack([policy.embed(row) for row in observations])
+    query = observations[5].copy()
+    query[1] += scale
+    assert policy.neighbours(query).tolist() == ranked_neighbours(
+        embedded, policy.embed(query), policy.k
+    )
+
+
+def test_rows_beyond_float32_range_use_the_float64_search() -> None:
+    rng = np.random.default_rng(6)
+    layout = ObservationLayout.of(("pose", 3), ("image", 40))
+    observations = rng.normal(size=(120, layout.dim))
+    observations[3, 2] = 1e300  # an outlier far beyond the quantiles: embedded ~1e300
+    policy = KNNPolicy.fit(observations, rng.normal(size=(120, 2, 3)), layout)
+    assert policy._embedded32 is None
+    embedded = np.stack([policy.embed(row) for row in observations])
+    for row in (3, 10, 50):
+        query = observations[row] + 1e-6
+        assert policy.neighbours(query).tolist() == ranked_neighbours(
+            embedded, policy.embed(query), policy.k
+        )
