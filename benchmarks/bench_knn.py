@@ -6,7 +6,10 @@ the paper's settings (k = 5, q = 0.01/0.99, sqrt(1/d_m) modality weights). Each 
 is a full ``predict`` on one fresh 615-D observation: normalise, modality-scale, search,
 average the neighbours' normalised chunks, de-normalise, build the ActionChunk. If
 ``latsim.sensing.encoders.encode_image_hog`` is importable, HOG on a 320 x 240 BGR frame
-is timed too (it precedes every inference in the real pipeline).
+is timed too (it precedes every inference in the real pipeline). ``predict`` is also timed on
+queries whose HOG block is a constant zero (a rollout without camera rendering), and after
+32 MB of other memory traffic per call (inside a rollout the training rows are pushed out of
+cache between queries).
 
 Run: ``.venv/bin/python benchmarks/bench_knn.py [--calls N]``; the section
 ``<!-- bench:knn -->`` of reports/benchmarks.md is rewritten (``--no-report`` skips it).
@@ -15,9 +18,11 @@ Run: ``.venv/bin/python benchmarks/bench_knn.py [--calls N]``; the section
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +68,25 @@ def synthetic_demos(rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
     return np.vstack(observations), np.concatenate(actions)
 
 
+def time_after_eviction(calls: int, work: Callable[[int], object]) -> np.ndarray:
+    """Nanoseconds of each call ``work(i)``, each after writing 32 MB of other memory (this
+    machine's L3), untimed: the caches as a query finds them inside a rollout."""
+    evict = np.ones(4_000_000)
+    for i in range(50):
+        work(i)
+    samples = np.empty(calls, dtype=np.int64)
+    gc.disable()
+    try:
+        for i in range(calls):
+            evict += 1.0
+            t0 = time.perf_counter_ns()
+            work(i)
+            samples[i] = time.perf_counter_ns() - t0
+    finally:
+        gc.enable()
+    return samples
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--calls", type=int, default=2000, help="timed calls per figure")
@@ -86,6 +110,20 @@ def main() -> None:
     rows: list[tuple[str, dict[str, float]]] = []
     knn = percentiles_us(time_calls_ns(args.calls, lambda i: policy.predict([queries[i]])))
     rows.append(("`KNNPolicy.predict` (615-D, N = 2600, k = 5)", knn))
+    # A rollout without camera feeds a constant zero HOG: the repeated-block search.
+    blind = [
+        Observation(q.t_obs, np.concatenate([q.vector[: DIM + 6], np.zeros(600)]), q.anchor)
+        for q in queries
+    ]
+    no_camera = percentiles_us(time_calls_ns(args.calls, lambda i: policy.predict([blind[i]])))
+    rows.append(("`predict`, constant (zero) HOG block, as without camera", no_camera))
+    # Inside a rollout the rows are pushed out of cache between queries (rendering, plant).
+    cold = percentiles_us(time_after_eviction(args.calls, lambda i: policy.predict([queries[i]])))
+    rows.append(("`predict` after 32 MB of other memory traffic (as in a rollout)", cold))
+    cold_blind = percentiles_us(
+        time_after_eviction(args.calls, lambda i: policy.predict([blind[i]]))
+    )
+    rows.append(("the same, constant (zero) HOG block", cold_blind))
     frames = rng.integers(0, 256, size=(8, 240, 320, 3), dtype=np.uint8)
     hog = percentiles_us(time_calls_ns(args.calls, lambda i: encode_image_hog(frames[i % 8])))
     rows.append(("`encode_image_hog` (320 x 240 BGR frame -> 600-D)", hog))
@@ -98,7 +136,7 @@ def main() -> None:
     full = percentiles_us(time_calls_ns(args.calls, full_inference))
     rows.append(("HOG + normalise + query (`predict`): one full inference", full))
     for label, f in rows:
-        print(f"{label:55s} p50 {f['p50'] / 1e3:6.3f} ms  p99 {f['p99'] / 1e3:6.3f} ms")
+        print(f"{label:64s} p50 {f['p50'] / 1e3:6.3f} ms  p99 {f['p99'] / 1e3:6.3f} ms")
     verdict = "meets" if full["p50"] / 1e3 <= TARGET_MS else "MISSES"
     print(f"full inference p50 {verdict} the {TARGET_MS:g} ms target; fit took {fit_ms:.0f} ms")
     if args.no_report:
