@@ -15,7 +15,13 @@ controller.
 from __future__ import annotations
 
 from latsim.plant.camera import CameraParams, CameraRenderer
-from latsim.plant.contact import ContactParams, ContactPhase, ContactSnapshot, TaskGeometry
+from latsim.plant.contact import (
+    ContactParams,
+    ContactPhase,
+    ContactReadout,
+    ContactSnapshot,
+    TaskGeometry,
+)
 from latsim.plant.controller import (
     ControllerFeedback,
     ControllerParams,
@@ -42,6 +48,7 @@ __all__ = [
     "CameraShot",
     "ContactParams",
     "ContactPhase",
+    "ContactReadout",
     "ContactSnapshot",
     "ControllerFeedback",
     "ControllerParams",

@@ -52,7 +52,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any, Final, final
+from typing import Any, Final, NamedTuple, final
 
 import numpy as np
 import numpy.typing as npt
@@ -425,6 +425,34 @@ class ContactSnapshot:
     contacts: int
 
 
+class ContactReadout(NamedTuple):
+    """The part of :class:`ContactSnapshot` the cell reads every EGM cycle (same values).
+
+    :param stud_position: stud tip (m).
+    :param contact_force: total contact force from the fixed stud (N).
+    :param normal_force: sum of the contacts' normal force magnitudes (N).
+    :param phase: the task phase's value (a :class:`ContactPhase` value).
+    :param seated: whether the tip is within tolerance of the seat.
+    :param contacts: number of boxes of the fixed stud in contact.
+    """
+
+    stud_position: Vec3
+    contact_force: Vec3
+    normal_force: float
+    phase: str
+    seated: bool
+    contacts: int
+
+
+_FREE, _CONTACT, _SLIDING, _SEATED = (
+    str(ContactPhase.FREE.value),
+    str(ContactPhase.CONTACT.value),
+    str(ContactPhase.SLIDING.value),
+    str(ContactPhase.SEATED.value),
+)
+"""The phases' values as plain strings (what a trace stores)."""
+
+
 # --------------------------------------------------------------------------- the model
 
 _table: Any = None
@@ -739,10 +767,40 @@ class ContactModel:
             contacts=int(f[kernel.F_COUNT]),
         )
 
+    def readout(self) -> ContactReadout:
+        """What the cell records and shows the device every EGM cycle (stud position,
+        contact force, normal force, phase, seated, contacts): the same values as
+        :meth:`snapshot`'s, without building the rest of it."""
+        kernel = self._kernel
+        f = self._forces()
+        if self._loads is not None:
+            stud = self._loads[1]
+        else:
+            v = kernel.W_V
+            px, py, pz = self._W[v : v + 3].tolist()
+            stud = (px, py, pz)
+        normal = f[kernel.F_NORMAL]
+        seated = f[kernel.F_SEATED] != 0.0
+        if normal <= 0.0:
+            phase = _FREE
+        elif seated:
+            phase = _SEATED
+        elif f[kernel.F_SLIPPING] != 0.0:
+            phase = _SLIDING
+        else:
+            phase = _CONTACT
+        # built as the tuple it is: the named tuple's generated __new__ is a Python call
+        return tuple.__new__(
+            ContactReadout,
+            (stud, (f[0], f[1], f[2]), normal, phase, seated, int(f[kernel.F_COUNT])),
+        )
+
     def _forces(self) -> list[float]:
         """The view's forces (see ``_contact_kernel.F_*``), computed once per state."""
         kernel = self._kernel
-        kernel.compute_forces(self._P, self._W, self._N, self._KT, self._KP)
+        if not self._N[kernel.I_FORCES]:
+            # the per-cycle step computed them already: skip the compiled call's dispatch
+            kernel.compute_forces(self._P, self._W, self._N, self._KT, self._KP)
         forces: list[float] = self._W[kernel.W_F : kernel.W_F + kernel.F_LEN].tolist()
         return forces
 

@@ -47,6 +47,7 @@ pose, no Level/ramp-in/convergence logic, no joint kinematics.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from collections.abc import Sequence
@@ -662,6 +663,7 @@ def _flow(k: float, wf: float, tau: float) -> tuple[float, float, float, float, 
     return (p11, p12, p21, p22, (1.0 - p11) / k, -p21 / k)
 
 
+@functools.lru_cache(maxsize=64)
 def _servo_flow(
     bandwidth_hz: float, zeta: float, dt: float
 ) -> tuple[float, float, float, float, float, float, float, float]:
@@ -671,7 +673,8 @@ def _servo_flow(
     Returns ``(f11, f12, f21, f22, h1, h2, r1, r2)`` with
     ``x(dt) = f11 x + f12 v + h1 u0 + r1 slope`` and ``v(dt) = f21 x + f22 v + h2 u0 + r2 slope``:
     the matrix exponential of the system augmented with the input and its rate (first-order
-    hold), computed once.
+    hold), computed once per parameters and process (the expm costs milliseconds, about as
+    much as the rest of a plant's construction; the function is pure, the floats the same).
     """
     wn = 2.0 * math.pi * bandwidth_hz
     augmented = np.zeros((4, 4))

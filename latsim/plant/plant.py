@@ -33,7 +33,13 @@ from latsim.plant import contact as _contact
 from latsim.plant import controller as _controller
 from latsim.plant import ft_sensor as _ft_sensor
 from latsim.plant.camera import Box, CameraParams, CameraRenderer, UInt8Array, held_stud_box
-from latsim.plant.contact import ContactModel, ContactParams, ContactSnapshot, TaskGeometry
+from latsim.plant.contact import (
+    ContactModel,
+    ContactParams,
+    ContactReadout,
+    ContactSnapshot,
+    TaskGeometry,
+)
 from latsim.plant.controller import (
     ControllerFeedback,
     ControllerParams,
@@ -159,6 +165,7 @@ class Plant:
         )
         self._distal_mass = params.contact.distal_mass_kg
         self._snapshot: ContactSnapshot | None = None
+        self._readout: ContactReadout | None = None
         unit = params.contact
         self.safety = ProtectiveStopMonitor(
             params.safety,
@@ -248,7 +255,7 @@ class Plant:
                 if stop is not None:
                     self.stop = stop
                     break
-        self._snapshot = None
+        self._snapshot = self._readout = None
 
     def _retime(self) -> None:
         """Apply the drift steps due at the current cycle (the controller's next)."""
@@ -296,6 +303,15 @@ class Plant:
         return snap
 
     @property
+    def readout(self) -> ContactReadout:
+        """The part of :attr:`snapshot` the cell reads every EGM cycle, with the same values
+        (built once per state, when asked, and cheaper than the whole snapshot)."""
+        readout = self._readout
+        if readout is None:
+            readout = self._readout = self.contact.readout()
+        return readout
+
+    @property
     def seated(self) -> bool:
         """Whether the stud tip is within tolerance of its seat."""
         return self.snapshot.seated
@@ -311,11 +327,21 @@ class Plant:
     def shoot(self, tick: int) -> CameraShot:
         """Advance to *tick* and note what a frame captured then is filmed from (the plant
         state of the last controller cycle)."""
+        tcp, stud = self.film(tick)
+        return self.shot(tick, tcp, stud)
+
+    def film(self, tick: int) -> tuple[Vec3, Vec3]:
+        """Advance to *tick* and return the TCP and the stud tip positions a frame captured
+        then is filmed from: all of :meth:`shoot` a frame needs, kept as plain tuples, for a
+        caller that builds the :class:`CameraShot` (:meth:`shot`) only for the frames it
+        renders."""
         self.advance_to_tick(tick)
-        tcp = np.array(self.controller.position)
-        return CameraShot(
-            tick / TICKS_PER_SECOND, self.camera_pose(tcp), np.array(self.snapshot.stud_position)
-        )
+        return self.controller.position, self.contact.stud_position
+
+    def shot(self, tick: int, tcp: Vec3, stud: Vec3) -> CameraShot:
+        """The :class:`CameraShot` of a frame captured at *tick* with the TCP at *tcp* and
+        the stud tip at *stud* (what :meth:`film` returned then)."""
+        return CameraShot(tick / TICKS_PER_SECOND, self.camera_pose(np.array(tcp)), np.array(stud))
 
     def render(self, shot: CameraShot) -> UInt8Array:
         """Render the frame filmed from *shot* (draws the camera's noise)."""

@@ -26,13 +26,15 @@ parameter: ``simpy.Environment`` runs as fast as it can, ``simpy.rt.RealtimeEnvi
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import simpy
 from simpy.events import NORMAL
 
 from latsim.chunk import FloatArray
 from latsim.clock import SimClock
-from latsim.plant import ContactSnapshot, Plant, PlantParams
+from latsim.plant import ContactReadout, Plant, PlantParams
 from latsim.sim.devices import (
     CellPort,
     Device,
@@ -157,6 +159,7 @@ class Cell:
         timeout_ticks, dwell = self._timeout_ticks, self._dwell_s
         start = self._start_tcp
         schedule = env.schedule
+        set_trusted, set_checked = plant.set_setpoint_trusted, plant.set_setpoint
 
         def cycle(event: simpy.Event) -> None:
             tick = int(env.now)
@@ -194,9 +197,24 @@ class Cell:
             )
             setpoint = device.on_cycle(now, view)
             if setpoint is not None:
-                plant.set_setpoint(setpoint.tolist())
+                values = setpoint.tolist()
+                if type(values) is list and len(values) == 3:
+                    x, y, z = values
+                    # three finite floats (a sum with a NaN or an infinity is not finite):
+                    # what the controller's checked path would accept unchanged
+                    if (
+                        type(x) is float
+                        and type(y) is float
+                        and type(z) is float
+                        and math.isfinite(x + y + z)
+                    ):
+                        set_trusted((x, y, z))
+                    else:
+                        set_checked(values)
+                else:
+                    set_checked(values)
             if device.finished:
-                self._finish(bool(plant.seated), now, "operator-done")
+                self._finish(plant.readout.seated, now, "operator-done")
                 return
             # call_again(event, plant.sample_ticks, cycle), inline: every cycle
             event.callbacks = [cycle]
@@ -204,13 +222,14 @@ class Cell:
 
         return cycle
 
-    def _feedback_row(self, t: float, position: Vec3 | None = None) -> ContactSnapshot:
-        """Record the plant's current state as the ``feedback`` row at *t*; its snapshot.
+    def _feedback_row(self, t: float, position: Vec3 | None = None) -> ContactReadout:
+        """Record the plant's current state as the ``feedback`` row at *t*; its contact
+        readout.
 
         :param position: the plant's current position, if the caller has read it."""
         plant = self.plant
         x, y, z = plant.position if position is None else position
-        snap = plant.snapshot
+        snap = plant.readout
         stud, force = snap.stud_position, snap.contact_force
         self._feedback_write(
             (
@@ -225,7 +244,7 @@ class Cell:
                 force[1],
                 force[2],
                 snap.normal_force,
-                snap.phase.value,
+                snap.phase,
                 snap.seated,
             )
         )

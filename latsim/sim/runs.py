@@ -150,7 +150,7 @@ def _finish_trace(
     sensors = cell.sensors
     frames = sorted(sensors.rendered_frames)
     if frames:
-        captured = [sensors.shots[index].t_s for index in frames]
+        captured = [sensors.frame_times[index] for index in frames]
         received = [t + sensors.camera_latency_s for t in captured]
         cell.trace.extend("frame", ("index", "t_receive"), [captured, frames, received])
     return cell.trace.to_frame()
@@ -262,7 +262,7 @@ def _episode(cell: Cell, outcome: RunOutcome, wrench_t: FloatArray, wrench: Floa
     pose_t = np.array(sensors.pose_times)
     tcp = np.array(sensors.pose_values)
     pose7 = np.hstack([tcp, np.tile(TOOL_QUATERNION, (len(tcp), 1))])
-    frame_t = np.array([shot.t_s for shot in sensors.shots])
+    frame_t = np.array(sensors.frame_times)
     # The synchroniser takes, per grid time, the newest frame at or before it; frame 0 is
     # kept too so the grid starts where it would with every frame on disk.
     dt = cell.scenario.policy.dt_s

@@ -77,8 +77,14 @@ class SimulatedSensors:
         self._poses_sent = 0
         self._wrench_pending: deque[tuple[float, float, tuple[float, ...]]] = deque()
         self._ft_read_until = -math.inf
-        self.shots: list[CameraShot] = []
-        """What every frame so far was filmed from, by frame index."""
+        self.frame_ticks: list[int] = []
+        """Capture tick of every frame so far, by frame index."""
+        self.frame_times: list[float] = []
+        """Capture time of every frame so far (s), by frame index."""
+        # what each frame is filmed from, as plain tuples: the CameraShot (a camera pose, a
+        # 4x4 array) is built only for the frames rendered (about one in six, at 10 Hz)
+        self._frame_tcp: list[Vec3] = []
+        self._frame_stud: list[Vec3] = []
         self._frames_sent = 0
         self._frame_s = plant.frame_ticks / TICKS_PER_SECOND
         self._gravity: tuple[float, ...] = tuple(plant.gravity_in_sensor.tolist())
@@ -93,7 +99,22 @@ class SimulatedSensors:
 
     def capture_frame(self, tick: int) -> None:
         """A camera frame instant: note what the frame is filmed from."""
-        self.shots.append(self._plant.shoot(tick))
+        tcp, stud = self._plant.film(tick)
+        self.frame_ticks.append(tick)
+        self.frame_times.append(tick / TICKS_PER_SECOND)
+        self._frame_tcp.append(tcp)
+        self._frame_stud.append(stud)
+
+    def shot(self, index: int) -> CameraShot:
+        """What frame *index* was filmed from."""
+        return self._plant.shot(
+            self.frame_ticks[index], self._frame_tcp[index], self._frame_stud[index]
+        )
+
+    @property
+    def shots(self) -> list[CameraShot]:
+        """What every frame so far was filmed from, by frame index (built when asked)."""
+        return [self.shot(index) for index in range(len(self.frame_ticks))]
 
     # -- the runtime's port ------------------------------------------------------------
 
@@ -154,7 +175,7 @@ class SimulatedSensors:
         t_capture = now - self.camera_latency_s
         if t_capture < 0:
             return None
-        index = min(math.floor(t_capture / self._frame_s + 1e-9), len(self.shots) - 1)
+        index = min(math.floor(t_capture / self._frame_s + 1e-9), len(self.frame_ticks) - 1)
         return index if index >= 0 else None
 
     def _receive_frames(self, now: float, buffer: StreamBuffer) -> None:
@@ -162,8 +183,9 @@ class SimulatedSensors:
         if index is None:
             return
         latency = self.camera_latency_s
+        times = self.frame_times
         for i in range(self._frames_sent, index + 1):
-            t = self.shots[i].t_s
+            t = times[i]
             buffer.append(LazyFrame("image", t, t + latency, partial(self._render, i)))
         self._frames_sent = max(self._frames_sent, index + 1)
 
@@ -175,7 +197,7 @@ class SimulatedSensors:
 
     def frame_image(self, index: int) -> UInt8Array:
         """Render frame *index* from the camera pose it was captured at."""
-        return self._plant.render(self.shots[index])
+        return self._plant.render(self.shot(index))
 
     @property
     def rendered_frames(self) -> list[int]:
