@@ -423,3 +423,47 @@ def test_forces_are_computed_once_per_state(monkeypatch: pytest.MonkeyPatch) -> 
     assert len(calls) == 2 * 39
     with pytest.raises(TimeWentBackwards):
         by_ticks.add_flange_knot_tick(12 * 39, (0.0, 0.0, 0.0))
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.floats(-0.12, -0.04),
+    st.floats(-0.01, 0.01),
+    st.floats(0.0, 0.004),
+    st.sampled_from([1, 2, 5]),
+    st.booleans(),
+)
+def test_the_readout_is_the_snapshots_part(
+    x: float, y: float, depth: float, every: int, per_cycle_path: bool
+) -> None:
+    # advanced by the plant's per-cycle call (forces computed by the step) or by the general
+    # path (forces computed when asked), read at cycle boundaries and between them
+    path = press(depth, x=x, y=y)
+    model = ContactModel(GEOMETRY, PARAMS, path(0.0))
+
+    def check() -> str:
+        readout, snap = model.readout(), model.snapshot()
+        assert readout == (
+            snap.stud_position,
+            snap.contact_force,
+            snap.normal_force,
+            snap.phase.value,
+            snap.seated,
+            snap.contacts,
+        )
+        return readout.phase
+
+    phases = {check()}
+    for j in range(1, 160):
+        tick = j * 12
+        if per_cycle_path:
+            model.advance_knot_tick(tick, path(j * CYCLE))
+        else:
+            model.add_flange_knot_tick(tick, path(j * CYCLE))
+            model.advance_to_tick(tick - 12 + (j % 12))
+            if j % every == 0:
+                phases.add(check())
+            model.advance_to_tick(tick)
+        if j % every == 0:
+            phases.add(check())
+    assert "free" in phases

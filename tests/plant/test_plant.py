@@ -202,3 +202,51 @@ def test_the_stop_checks_unrolled_path_trips_as_the_loop(load_: list[float]) -> 
     stop = monitor.check(1.0, (0.0, 0.0, 0.0), load_)
     got = None if stop is None else (stop.cause, stop.value, stop.limit)
     assert got == expected
+
+
+def test_filming_a_frame_gives_the_shot_that_shoot_takes() -> None:
+    plant, twin = make_plant(seed=3), make_plant(seed=3)
+    for k in range(0, 600, 7):
+        for p in (plant, twin):
+            p.set_setpoint(setpoint(k))
+        tick = (k + 1) * plant.frame_ticks
+        tcp, stud = plant.film(tick)
+        assert (tcp, stud) == (plant.position, plant.snapshot.stud_position)
+        shot, expected = plant.shot(tick, tcp, stud), twin.shoot(tick)
+        assert shot.t_s == expected.t_s
+        np.testing.assert_array_equal(shot.T_wc, expected.T_wc)
+        np.testing.assert_array_equal(shot.stud_position, expected.stud_position)
+
+
+def test_the_readout_is_the_snapshots_part_at_every_state() -> None:
+    # along a path that lands, presses and slides: every phase the readout names
+    plant = make_plant()
+    phases = set()
+    for k in range(700):
+        plant.set_setpoint(setpoint(k))
+        plant.advance_to_tick((k + 1) * plant.sample_ticks)
+        readout, snap = plant.readout, plant.contact.snapshot()
+        assert readout == (
+            snap.stud_position,
+            snap.contact_force,
+            snap.normal_force,
+            snap.phase.value,
+            snap.seated,
+            snap.contacts,
+        )
+        assert type(readout.phase) is str
+        assert type(readout.seated) is bool
+        assert plant.readout is readout  # once per state
+        phases.add(readout.phase)
+    assert {"free", "contact", "sliding"} <= phases
+
+
+def test_a_second_plant_of_the_same_controller_reuses_the_servo_transition(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import scipy.linalg
+
+    first = make_plant()
+    monkeypatch.setattr(scipy.linalg, "expm", lambda *_: pytest.fail("expm computed again"))
+    second = make_plant()
+    np.testing.assert_array_equal(first.controller._C, second.controller._C)

@@ -72,3 +72,26 @@ def test_frames_are_lazy_clamped_to_those_filmed_and_rendered_when_used(
     assert sensors.rendered_frames == [3]
     with pytest.raises(ConfigError, match=r"streams \['pose', 'wrench'\], not 'image'"):
         make(smoke, camera=False)[1].receive(1.0, {"image": StreamBuffer("image")})
+
+
+def test_frames_filmed_as_tuples_are_the_shots_the_plant_takes(smoke: Scenario) -> None:
+    # the sensors keep each frame's TCP and stud as tuples and build its CameraShot only when
+    # rendered: the same shot, bit for bit, as Plant.shoot at the frame's instant
+    plant, sensors = make(smoke)
+    twin, _ = make(smoke)
+    target = [float(v) for v in np.add(smoke.setup.start_tcp_m, (0.01, -0.02, -0.03))]
+    plant.set_setpoint(target)
+    twin.set_setpoint(target)
+    shots = []
+    for j in range(12):
+        sensors.capture_frame(j * plant.frame_ticks)
+        shots.append(twin.shoot(j * twin.frame_ticks))
+    assert sensors.frame_times == [shot.t_s for shot in shots]
+    assert sensors.frame_ticks == [j * plant.frame_ticks for j in range(12)]
+    assert len(sensors.shots) == 12
+    for j, expected in enumerate(shots):
+        for got in (sensors.shot(j), sensors.shots[j]):
+            assert got.t_s == expected.t_s
+            np.testing.assert_array_equal(got.T_wc, expected.T_wc)
+            np.testing.assert_array_equal(got.stud_position, expected.stud_position)
+    assert not np.array_equal(shots[0].T_wc, shots[-1].T_wc)  # the camera moved
