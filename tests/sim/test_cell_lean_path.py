@@ -3,6 +3,8 @@ and the feedback rows hold the contact readout's values (the snapshot's)."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import numpy.typing as npt
 import pytest
@@ -24,7 +26,7 @@ class FixedDevice:
     def attach(self, port: CellPort) -> None:
         self.port = port
 
-    def on_cycle(self, now: float, view: RobotView) -> npt.NDArray[np.generic] | None:
+    def on_cycle(self, now: float, view: RobotView) -> Any:  # any dtype, as a device may
         self.sent += 1
         return self.setpoint
 
