@@ -50,6 +50,9 @@ PARTS = (
     ("ft", "F/T update, the plant's call (with its 60 Hz output processing)"),
     ("safety", "protective-stop check"),
     ("episode", "15 s episode of controller and contact (a former test)"),
+    ("feedback", "the cell's per-sample contact read (readout; a revision without: snapshot)"),
+    ("frame", "a camera frame noted (film; a revision without: shoot), per frame"),
+    ("construction", "Plant construction (milliseconds, a process's second plant on)"),
 )
 
 
@@ -169,6 +172,25 @@ def child(argv: list[str]) -> None:
             model.add_flange_knot(ctl.time_s, ctl.position)
             model.advance_to(ctl.time_s)
 
+    def run_feedback(p: Any) -> None:
+        # per EGM sample (three cycles): advance, then what the cell's EGM loop reads
+        read = (lambda: p.readout) if hasattr(p, "readout") else (lambda: p.snapshot)
+        for k in range(0, n, 3):
+            p.set_setpoint(setpoints[k])
+            p.advance_to_tick((k + 3) * p.cycle_ticks)
+            read()
+
+    def run_frame(p: Any) -> None:
+        # 60 Hz frames between the plant's cycles, each noted as the cell's frame loop does
+        note = getattr(p, "film", p.shoot)
+        for j in range(n * p.cycle_ticks // p.frame_ticks):
+            if j % 2 == 0:
+                p.set_setpoint(setpoints[j * p.frame_ticks // p.cycle_ticks])
+            note(j * p.frame_ticks)
+
+    def run_construction(p: Any) -> None:
+        make()
+
     runs: dict[str, tuple[Callable[[Any], None], int]] = {
         "plant": (run_plant, n),
         "set_reference": (run_set_reference, n),
@@ -177,6 +199,9 @@ def child(argv: list[str]) -> None:
         "ft": (run_ft, n),
         "safety": (run_safety, n),
         "episode": (run_episode, 1),
+        "feedback": (run_feedback, n // 3),
+        "frame": (run_frame, n * 12 // 50),
+        "construction": (run_construction, 1),
     }
     out: dict[str, float] = {}
     for name, (work, per) in runs.items():
