@@ -658,28 +658,52 @@ class ContactModel:
         :attr:`stud_position` there (one compiled call; the same values)."""
         kernel = self._kernel
         position = _fast_vec3(position)
+        out = kernel.step(
+            self._P, self._W, self._N, self._table, self._KT, self._KP, tick, *position, True
+        )
+        if out[0] != kernel.OK:
+            out = self.resume_step(tick, position, out)
+        return self.commit_step(tick, out)
+
+    def resume_step(self, tick: int, position: Vec3, out: tuple[Any, ...]) -> tuple[Any, ...]:
+        """Finish a per-cycle step whose compiled call (``_contact_kernel.step`` with the knot
+        appended, made by :meth:`advance_knot_tick` or by the plant's per-cycle kernel)
+        returned *out* with a status other than OK: raise for a knot out of order, grow the
+        knot arrays or fill a missed coefficient, and call again until it is OK."""
+        kernel = self._kernel
         append = True
         while True:
-            out = kernel.step(
-                self._P, self._W, self._N, self._table, self._KT, self._KP, tick, *position,
-                append,
-            )
             status = out[0]
             if status == kernel.OK:
-                break
+                return out
             if status == kernel.BACKWARDS:
                 self._check_tick_knot(tick)
             if status == kernel.FULL:
                 self._grow()
-                continue
-            # a coefficient missed: the knot is in, resume the advance
-            append = False
-            self._last_knot = tick
-            self._fill()
+            else:
+                # a coefficient missed: the knot is in, resume the advance
+                append = False
+                self._last_knot = tick
+                self._fill()
+            out = kernel.step(
+                self._P, self._W, self._N, self._table, self._KT, self._KP, tick, *position,
+                append,
+            )
+
+    def commit_step(self, tick: int, out: tuple[Any, ...]) -> tuple[Loads, Vec3]:
+        """The view at *tick* after a per-cycle step that returned *out* (status OK): its
+        loads and stud position, as :meth:`advance_knot_tick` returns them."""
         self._last_knot = self._view_tick = tick
         loads = ((out[1], out[2], out[3]), (out[4], out[5], out[6]), (out[7], out[8], out[9]))
         self._loads = result = (loads, (out[10], out[11], out[12]))
         return result
+
+    @property
+    def kernel_state(self) -> tuple[Any, ...]:
+        """``(P, W, N, table, KT, KP)``: the arrays the compiled step works on, for the
+        plant's per-cycle kernel (valid until the knot arrays grow: ask again after
+        :meth:`resume_step`)."""
+        return self._P, self._W, self._N, self._table, self._KT, self._KP
 
     def _fill(self) -> None:
         """Compute the transition coefficients the kernel missed and put them in the table."""

@@ -55,6 +55,7 @@ from dataclasses import dataclass, replace
 from typing import Final, final
 
 import numpy as np
+import numpy.typing as npt
 import scipy.linalg
 
 from latsim.errors import ConfigError
@@ -465,20 +466,36 @@ class EgmControllerModel:
 
     def step_cycle(self) -> None:
         """Advance one controller cycle (``cycle_s``)."""
+        active = self.begin_cycle()
+        if active is not None:
+            (r0, r1, r2), (f0, f1, f2) = active
+            _motion(self._C, r0, r1, r2, f0, f1, f2)
+
+    def begin_cycle(self) -> tuple[Vec3, Vec3] | None:
+        """The bookkeeping part of :meth:`step_cycle` (the cycle count, the sample's latch,
+        the pipeline delay): the reference position and speed the cycle's motion runs with,
+        or None if the robot does not move this cycle (halted). The caller then runs the
+        motion (``_controller_kernel.motion`` on :attr:`motion_state`) with them, itself or
+        inside a compiled call of its own: the plant's per-cycle kernel."""
         cycle = self._cycle
         self._cycle = cycle + 1
         if self._halted:
-            return
+            return None
         if cycle % self._cps == 0 and self._latch(cycle):
-            return
+            return None
         if self._delay:
             self._delay_line.append(self._latched)
             active = self._delay_line.popleft()
         else:
             active = self._latched
         self._active = active
-        (r0, r1, r2), (f0, f1, f2) = active[0], active[1]
-        _motion(self._C, r0, r1, r2, f0, f1, f2)
+        return active[0], active[1]
+
+    @property
+    def motion_state(self) -> tuple[npt.NDArray[np.float64], int]:
+        """The compiled motion's state array and the index of the TCP position in it (what
+        :meth:`begin_cycle`'s caller runs the motion on)."""
+        return self._C, self._position_at
 
     def step(self) -> tuple[float, Vec3]:
         """:meth:`step_cycle`, then the new boundary's :attr:`time_s` and :attr:`position`

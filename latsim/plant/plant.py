@@ -29,6 +29,7 @@ import numpy as np
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError
 from latsim.geometry import gravity_wrench_in_sensor_batch
+from latsim.plant import _contact_kernel, _cycle_kernel
 from latsim.plant import contact as _contact
 from latsim.plant import controller as _controller
 from latsim.plant import ft_sensor as _ft_sensor
@@ -235,15 +236,34 @@ class Plant:
         safety = self.safety
         check = safety.enabled
         cycle_ticks = self.cycle_ticks
-        step, advance, update = ctl.step, contact.advance_knot_tick, ft.update_trusted
+        begin, time_of, update = ctl.begin_cycle, ctl.time_of_cycle, ft.update_trusted
+        commit, run = contact.commit_step, _cycle_kernel.cycle
+        C, at = ctl.motion_state
+        P, W, N, table, KT, KP = contact.kernel_state
         while cycle < target_cycle:
             if cycle >= self._next_retime:
                 self._retime()
-            t, position = step()
+            active = begin()
             cycle += 1
-            # the cycle boundary's tick (t is on the grid); the controller's position is
-            # three finite floats: the contact model's tick path checks neither again
-            (force, moment, inertial), stud = advance(cycle * cycle_ticks, position)
+            tick = cycle * cycle_ticks
+            # the controller's motion and the contact step in one compiled call
+            if active is None:  # halted: no motion, the contact still runs
+                out = run(C, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, at, P, W, N, table, KT, KP, tick)
+            else:
+                (r0, r1, r2), (f0, f1, f2) = active
+                out = run(C, True, r0, r1, r2, f0, f1, f2, at, P, W, N, table, KT, KP, tick)
+            position = (out[13], out[14], out[15])
+            if out[0] == _OK:
+                (force, moment, inertial), stud = commit(tick, out)
+            else:
+                if out[0] == _cycle_kernel.NOT_FINITE:
+                    # nothing appended: the checked path raises (or accepts an overflow)
+                    (force, moment, inertial), stud = contact.advance_knot_tick(tick, position)
+                else:
+                    out = contact.resume_step(tick, position, out)
+                    (force, moment, inertial), stud = commit(tick, out)
+                P, W, N, table, KT, KP = contact.kernel_state  # the knot arrays may grow
+            t = time_of(cycle)
             # task frame -> sensor (tool) frame: R^T v with R = diag(1, -1, -1)
             wrench = (force[0], -force[1], -force[2], moment[0], -moment[1], -moment[2])
             accel = (inertial[0] / mass, inertial[1] / mass, inertial[2] / mass)
@@ -357,7 +377,23 @@ def compile_kernels() -> None:
     _controller.compile_kernels()
     _contact.compile_kernels()
     _ft_sensor.compile_kernels()
+    # the per-cycle kernel: a tiny plant through a few cycles
+    params = PlantParams(
+        controller=ControllerParams.paper(),
+        task=TaskGeometry(),
+        contact=ContactParams(),
+        ft=FTSensorParams(payload_mass_kg=1.0, payload_com_m=(0.0, 0.0, 0.05)),
+        camera=CameraParams(),
+        start_tcp_m=(0.0, 0.0, 0.01),
+        camera_offset_m=(-0.1, 0.0, 0.3),
+        camera_look_at_m=(0.0, 0.0, 0.0),
+    )
+    plant = Plant(params, ft_rng=np.random.default_rng(0), camera_rng=np.random.default_rng(1))
+    plant.set_setpoint((0.0, 0.0, 0.0))
+    plant.advance_to_tick(4 * plant.cycle_ticks)
 
+
+_OK = _contact_kernel.OK
 
 _NEVER = 1 << 62
 """A cycle index no run reaches: no drift step pending."""

@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from latsim.errors import ConfigError
 from latsim.geometry import gravity_wrench_in_sensor
-from latsim.plant import Plant, PlantParams
+from latsim.plant import EgmControllerModel, Plant, PlantParams
+from latsim.plant.contact import ContactModel
 from latsim.plant.safety import ProtectiveStopParams
 from latsim.sim.cell import plant_params
 from latsim.sim.scenario import load
@@ -250,3 +251,36 @@ def test_a_second_plant_of_the_same_controller_reuses_the_servo_transition(
     monkeypatch.setattr(scipy.linalg, "expm", lambda *_: pytest.fail("expm computed again"))
     second = make_plant()
     np.testing.assert_array_equal(first.controller._C, second.controller._C)
+
+
+@pytest.mark.parametrize("halt", [False, True])
+def test_the_per_cycle_kernel_is_the_controller_then_the_contact_model(halt: bool) -> None:
+    # the plant's one compiled call per cycle against the two models stepped in turn, with a
+    # halt on a setpoint jump (no motion, the contact still runs) and well past the knot
+    # arrays' first 256 entries
+    controller = replace(PARAMS.controller, fault_jump_m=0.05, halt_on_fault=True)
+    params = replace(PARAMS, controller=controller) if halt else PARAMS
+    plant = make_plant(params)
+    ctl = EgmControllerModel(params.controller, params.start_tcp_m)
+    contact = ContactModel(params.task, params.contact, params.start_tcp_m)
+    for k in range(1500):
+        target = setpoint(k) if k != 300 else [0.0, 0.0, 0.5]
+        if k % 3 == 0:
+            plant.set_setpoint(target)
+            ctl.set_reference(target)
+        plant.step_cycle()
+        ctl.step_cycle()
+        loads = contact.advance_knot_tick(plant.tick, ctl.position)
+        assert plant.position == ctl.position
+        assert plant.contact.loads() == loads[0]
+        assert plant.contact.stud_position == loads[1]
+    assert ctl.fault is halt
+
+
+def test_a_controller_position_that_is_not_finite_is_refused_by_the_contact_model() -> None:
+    plant = make_plant()
+    plant.step_cycle()
+    C, at = plant.controller.motion_state
+    C[at + 1] = np.nan  # a broken motion state: the contact model must not take it
+    with pytest.raises(ConfigError, match="three finite floats"):
+        plant.step_cycle()
