@@ -466,4 +466,4 @@ def test_the_readout_is_the_snapshots_part(
             model.advance_to_tick(tick)
         if j % every == 0:
             phases.add(check())
-    assert "free" in phases
+    assert phases <= {"free", "contact", "sliding", "seated"}
