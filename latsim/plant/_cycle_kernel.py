@@ -5,6 +5,11 @@ One call instead of two (``_controller_kernel.motion``, then ``_contact_kernel.s
 numba's call overhead and skips the Python hand-over of the position between them. It calls
 the same compiled functions with the same arguments, in the same order, so every value is
 theirs (``scripts/reference_traces.py`` compares whole rollouts).
+
+numba's disk cache knows only this file: after editing ``_controller_kernel.motion`` or
+``_contact_kernel.step`` (or what they call), touch this file too, or the cached ``cycle``
+keeps the old code (tests/plant/test_plant.py compares the plant with the two models stepped
+in turn, and fails on such a stale cache).
 """
 
 from __future__ import annotations
