@@ -47,6 +47,7 @@ pose, no Level/ramp-in/convergence logic, no joint kinematics.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from collections.abc import Sequence
@@ -54,6 +55,7 @@ from dataclasses import dataclass, replace
 from typing import Final, final
 
 import numpy as np
+import numpy.typing as npt
 import scipy.linalg
 
 from latsim.errors import ConfigError
@@ -464,20 +466,36 @@ class EgmControllerModel:
 
     def step_cycle(self) -> None:
         """Advance one controller cycle (``cycle_s``)."""
+        active = self.begin_cycle()
+        if active is not None:
+            (r0, r1, r2), (f0, f1, f2) = active
+            _motion(self._C, r0, r1, r2, f0, f1, f2)
+
+    def begin_cycle(self) -> tuple[Vec3, Vec3] | None:
+        """The bookkeeping part of :meth:`step_cycle` (the cycle count, the sample's latch,
+        the pipeline delay): the reference position and speed the cycle's motion runs with,
+        or None if the robot does not move this cycle (halted). The caller then runs the
+        motion (``_controller_kernel.motion`` on :attr:`motion_state`) with them, itself or
+        inside a compiled call of its own: the plant's per-cycle kernel."""
         cycle = self._cycle
         self._cycle = cycle + 1
         if self._halted:
-            return
+            return None
         if cycle % self._cps == 0 and self._latch(cycle):
-            return
+            return None
         if self._delay:
             self._delay_line.append(self._latched)
             active = self._delay_line.popleft()
         else:
             active = self._latched
         self._active = active
-        (r0, r1, r2), (f0, f1, f2) = active[0], active[1]
-        _motion(self._C, r0, r1, r2, f0, f1, f2)
+        return active[0], active[1]
+
+    @property
+    def motion_state(self) -> tuple[npt.NDArray[np.float64], int]:
+        """The compiled motion's state array and the index of the TCP position in it (what
+        :meth:`begin_cycle`'s caller runs the motion on)."""
+        return self._C, self._position_at
 
     def step(self) -> tuple[float, Vec3]:
         """:meth:`step_cycle`, then the new boundary's :attr:`time_s` and :attr:`position`
@@ -662,6 +680,7 @@ def _flow(k: float, wf: float, tau: float) -> tuple[float, float, float, float, 
     return (p11, p12, p21, p22, (1.0 - p11) / k, -p21 / k)
 
 
+@functools.lru_cache(maxsize=64)
 def _servo_flow(
     bandwidth_hz: float, zeta: float, dt: float
 ) -> tuple[float, float, float, float, float, float, float, float]:
@@ -671,7 +690,8 @@ def _servo_flow(
     Returns ``(f11, f12, f21, f22, h1, h2, r1, r2)`` with
     ``x(dt) = f11 x + f12 v + h1 u0 + r1 slope`` and ``v(dt) = f21 x + f22 v + h2 u0 + r2 slope``:
     the matrix exponential of the system augmented with the input and its rate (first-order
-    hold), computed once.
+    hold), computed once per parameters and process (the expm costs milliseconds, about as
+    much as the rest of a plant's construction; the function is pure, the floats the same).
     """
     wn = 2.0 * math.pi * bandwidth_hz
     augmented = np.zeros((4, 4))

@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from latsim.errors import ConfigError
 from latsim.geometry import gravity_wrench_in_sensor
-from latsim.plant import Plant, PlantParams
+from latsim.plant import EgmControllerModel, Plant, PlantParams
+from latsim.plant.contact import ContactModel
 from latsim.plant.safety import ProtectiveStopParams
 from latsim.sim.cell import plant_params
 from latsim.sim.scenario import load
@@ -202,3 +203,84 @@ def test_the_stop_checks_unrolled_path_trips_as_the_loop(load_: list[float]) -> 
     stop = monitor.check(1.0, (0.0, 0.0, 0.0), load_)
     got = None if stop is None else (stop.cause, stop.value, stop.limit)
     assert got == expected
+
+
+def test_filming_a_frame_gives_the_shot_that_shoot_takes() -> None:
+    plant, twin = make_plant(seed=3), make_plant(seed=3)
+    for k in range(0, 600, 7):
+        for p in (plant, twin):
+            p.set_setpoint(setpoint(k))
+        tick = (k + 1) * plant.frame_ticks
+        tcp, stud = plant.film(tick)
+        assert (tcp, stud) == (plant.position, plant.snapshot.stud_position)
+        shot, expected = plant.shot(tick, tcp, stud), twin.shoot(tick)
+        assert shot.t_s == expected.t_s
+        np.testing.assert_array_equal(shot.T_wc, expected.T_wc)
+        np.testing.assert_array_equal(shot.stud_position, expected.stud_position)
+
+
+def test_the_readout_is_the_snapshots_part_at_every_state() -> None:
+    # along a path that lands, presses and slides: every phase the readout names
+    plant = make_plant()
+    phases = set()
+    for k in range(700):
+        plant.set_setpoint(setpoint(k))
+        plant.advance_to_tick((k + 1) * plant.sample_ticks)
+        readout, snap = plant.readout, plant.contact.snapshot()
+        assert readout == (
+            snap.stud_position,
+            snap.contact_force,
+            snap.normal_force,
+            snap.phase.value,
+            snap.seated,
+            snap.contacts,
+        )
+        assert type(readout.phase) is str
+        assert type(readout.seated) is bool
+        assert plant.readout is readout  # once per state
+        phases.add(readout.phase)
+    assert {"free", "contact", "sliding"} <= phases
+
+
+def test_a_second_plant_of_the_same_controller_reuses_the_servo_transition(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import scipy.linalg
+
+    first = make_plant()
+    monkeypatch.setattr(scipy.linalg, "expm", lambda *_: pytest.fail("expm computed again"))
+    second = make_plant()
+    np.testing.assert_array_equal(first.controller._C, second.controller._C)
+
+
+@pytest.mark.parametrize("halt", [False, True])
+def test_the_per_cycle_kernel_is_the_controller_then_the_contact_model(halt: bool) -> None:
+    # the plant's one compiled call per cycle against the two models stepped in turn, with a
+    # halt on a setpoint jump (no motion, the contact still runs) and well past the knot
+    # arrays' first 256 entries
+    controller = replace(PARAMS.controller, fault_jump_m=0.05, halt_on_fault=True)
+    params = replace(PARAMS, controller=controller) if halt else PARAMS
+    plant = make_plant(params)
+    ctl = EgmControllerModel(params.controller, params.start_tcp_m)
+    contact = ContactModel(params.task, params.contact, params.start_tcp_m)
+    for k in range(1500):
+        target = setpoint(k) if k != 300 else [0.0, 0.0, 0.5]
+        if k % 3 == 0:
+            plant.set_setpoint(target)
+            ctl.set_reference(target)
+        plant.step_cycle()
+        ctl.step_cycle()
+        loads = contact.advance_knot_tick(plant.tick, ctl.position)
+        assert plant.position == ctl.position
+        assert plant.contact.loads() == loads[0]
+        assert plant.contact.stud_position == loads[1]
+    assert ctl.fault is halt
+
+
+def test_a_controller_position_that_is_not_finite_is_refused_by_the_contact_model() -> None:
+    plant = make_plant()
+    plant.step_cycle()
+    C, at = plant.controller.motion_state
+    C[at + 1] = np.nan  # a broken motion state: the contact model must not take it
+    with pytest.raises(ConfigError, match="three finite floats"):
+        plant.step_cycle()
