@@ -46,7 +46,13 @@ Floats = npt.NDArray[np.float64]
 def flow(  # pragma: no cover - compiled
     k: float, wf: float, tau: float
 ) -> tuple[float, float, float, float, float, float]:
-    """``latsim.plant.controller._flow``: the exact transition over *tau*."""
+    """The exact transition over *tau* of ``x' = v, v' = wf (w - k x - v)`` with ``w`` held.
+
+    Returns ``(p11, p12, p21, p22, g1, g2)`` with ``x(tau) = p11 x + p12 v + g1 w`` and
+    ``v(tau) = p21 x + p22 v + g2 w``. Closed form of the 2x2 matrix exponential
+    ``e^{A tau} = e^{s tau} [C I + S (A - s I)]`` with ``s = tr A / 2``. The controller model
+    runs this same source in Python (``flow.py_func``) to set up its per-cycle coefficients.
+    """
     if tau <= 0.0:
         return (1.0, 0.0, 0.0, 1.0, 0.0, 0.0)
     b = wf

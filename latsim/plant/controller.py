@@ -645,39 +645,13 @@ def compile_kernels() -> None:
 
 
 def _flow(k: float, wf: float, tau: float) -> tuple[float, float, float, float, float, float]:
-    """Exact transition over *tau* of ``x' = v, v' = wf (w - k x - v)`` with ``w`` held.
-
-    Returns ``(p11, p12, p21, p22, g1, g2)`` with ``x(tau) = p11 x + p12 v + g1 w`` and
-    ``v(tau) = p21 x + p22 v + g2 w``. Closed form of the 2x2 matrix exponential
-    ``e^{A tau} = e^{s tau} [C I + S (A - s I)]`` with ``s = tr A / 2``.
-    """
-    if tau <= 0.0:
-        return (1.0, 0.0, 0.0, 1.0, 0.0, 0.0)
-    b = wf
-    if k <= _K_VELOCITY_MODE:
-        e = math.exp(-b * tau)
-        one_minus = -math.expm1(-b * tau)
-        return (1.0, one_minus / b, 0.0, e, tau - one_minus / b, one_minus)
-    a = wf * k
-    s = -0.5 * b
-    q2 = s * s - a
-    if q2 > 0.0:
-        q = math.sqrt(q2)
-        cc = math.cosh(q * tau)
-        ss = math.sinh(q * tau) / q
-    elif q2 < 0.0:
-        q = math.sqrt(-q2)
-        cc = math.cos(q * tau)
-        ss = math.sin(q * tau) / q
-    else:
-        cc = 1.0
-        ss = tau
-    e = math.exp(s * tau)
-    p11 = e * (cc - s * ss)
-    p12 = e * ss
-    p21 = -a * e * ss
-    p22 = e * (cc + (-b - s) * ss)
-    return (p11, p12, p21, p22, (1.0 - p11) / k, -p21 / k)
+    """Exact transition over *tau* of ``x' = v, v' = wf (w - k x - v)`` with ``w`` held:
+    ``(p11, p12, p21, p22, g1, g2)`` with ``x(tau) = p11 x + p12 v + g1 w`` and
+    ``v(tau) = p21 x + p22 v + g2 w``. The compiled kernel's own Python source
+    (:func:`latsim.plant._controller_kernel.flow`), run by the interpreter, so the
+    coefficients set up here and those the kernel computes mid-cycle are one formula."""
+    result: tuple[float, float, float, float, float, float] = _ck.flow.py_func(k, wf, tau)
+    return result
 
 
 @functools.lru_cache(maxsize=64)
