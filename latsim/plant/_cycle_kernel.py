@@ -19,12 +19,44 @@ from typing import Any
 
 from numba import njit
 
-from latsim.plant._contact_kernel import step
+from latsim.plant._contact_kernel import OK, step
 from latsim.plant._controller_kernel import motion
 
 NOT_FINITE = -1
 """Status: the controller's position is not three finite floats (or their sum overflowed);
 nothing was appended: the caller takes the checked path, which raises or accepts it."""
+
+
+# layout of the per-plant constants array ``S`` of :func:`cycle`
+S_DISTAL_MASS = 0
+"""The anti-collision unit's distal mass (kg): its inertial force over it is the F/T's
+acceleration input."""
+S_PAYLOAD_MASS = 1
+"""The F/T payload's mass (kg)."""
+S_GRAVITY = 2
+"""Gravity (m/s^2)."""
+S_COM = 3
+"""The payload's centre of mass in the sensor frame (3 floats, m)."""
+S_R = 6
+"""The sensor frame's rotation in the task frame, row by row (9 floats)."""
+S_CHECK = 15
+"""1.0 if the protective stop is checked, else 0.0."""
+S_AXIAL = 16
+"""The unit's axial trip deflection (m)."""
+S_LATERAL = 17
+"""The unit's lateral trip deflection (m)."""
+S_FT_LIMIT = 18
+"""The F/T overload limits (6 floats, N and N m)."""
+S_SIZE = 24
+
+LOAD_OK = 0
+"""Flag: the F/T load is finite and the protective stop does not trip."""
+LOAD_CHECK = 1
+"""Flag: the protective stop may trip (or the load holds a NaN): the caller runs the monitor's
+own check, which decides."""
+LOAD_NOT_FINITE = 2
+"""Flag: the F/T load (or the sum the F/T model checks it with) is not finite: the caller
+hands the cycle to the F/T model's checked path, which raises what it raises."""
 
 
 @njit(cache=True)
@@ -45,18 +77,76 @@ def cycle(
     KT: Any,
     KP: Any,
     tick: int,
+    S: Any,
 ) -> tuple[Any, ...]:  # pragma: no cover - compiled
     """Run the motion on *C* (if *move*) with reference (r0, r1, r2) and speed (f0, f1, f2),
     then ``step`` the contact to *tick* with the knot at the TCP position ``C[at:at + 3]``;
-    return ``step``'s status, loads and stud position, then that TCP position."""
+    return ``step``'s status, loads and stud position (1 + 12 values), that TCP position (3),
+    then, if the status is OK, the F/T sensor's noise-free load of the cycle (6, what
+    ``FTSensorModel.update_trusted`` computes from the contact wrench flipped into the
+    sensor frame and the distal mass's acceleration, expression for expression) and a flag
+    (``LOAD_OK``, ``LOAD_CHECK``, ``LOAD_NOT_FINITE``) from the protective stop's trip
+    rule (``ProtectiveStopMonitor.check``'s comparisons) and the F/T model's finiteness
+    check; with another status these 7 are zeros."""
     if move:
         motion(C, r0, r1, r2, f0, f1, f2)
     x = C[at]
     y = C[at + 1]
     z = C[at + 2]
     if not math.isfinite(x + y + z):
-        return (NOT_FINITE, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, x, y, z)
+        return (
+            NOT_FINITE, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, x, y, z,
+            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, LOAD_OK,
+        )  # fmt: skip
     s, a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11 = step(
         P, W, N, table, KT, KP, tick, x, y, z, True
     )
-    return (s, a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, x, y, z)
+    if s != OK:
+        return (
+            s, a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, x, y, z,
+            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, LOAD_OK,
+        )  # fmt: skip
+    # the plant's hand-over: task frame -> sensor (tool) frame, R^T v with R = diag(1, -1, -1)
+    c0, c1, c2, c3, c4, c5 = a0, -a1, -a2, a3, -a4, -a5
+    mass = S[S_DISTAL_MASS]
+    ax, ay, az = a6 / mass, a7 / mass, a8 / mass
+    # FTSensorModel.update_trusted
+    r00, r01, r02 = S[S_R], S[S_R + 1], S[S_R + 2]
+    r10, r11, r12 = S[S_R + 3], S[S_R + 4], S[S_R + 5]
+    r20, r21, r22 = S[S_R + 6], S[S_R + 7], S[S_R + 8]
+    m = S[S_PAYLOAD_MASS]
+    gx, gy, gz = -ax, -ay, -S[S_GRAVITY] - az
+    fx = m * (r00 * gx + r10 * gy + r20 * gz)
+    fy = m * (r01 * gx + r11 * gy + r21 * gz)
+    fz = m * (r02 * gx + r12 * gy + r22 * gz)
+    cx, cy, cz = S[S_COM], S[S_COM + 1], S[S_COM + 2]
+    v0 = c0 + fx
+    v1 = c1 + fy
+    v2 = c2 + fz
+    v3 = c3 + cy * fz - cz * fy
+    v4 = c4 + cz * fx - cx * fz
+    v5 = c5 + cx * fy - cy * fx
+    flag = LOAD_OK
+    if not math.isfinite(c0 + c1 + c2 + c3 + c4 + c5 + fx + fy + fz):
+        flag = LOAD_NOT_FINITE
+    elif S[S_CHECK] != 0.0:
+        # ProtectiveStopMonitor.check: the deflection is stud minus flange
+        dx, dy, dz = a9 - x, a10 - y, a11 - z
+        lateral, axial = S[S_LATERAL], S[S_AXIAL]
+        L = S_FT_LIMIT
+        if not (
+            dz < axial
+            and abs(dx) < lateral
+            and abs(dy) < lateral
+            and abs(v0) < S[L]
+            and abs(v1) < S[L + 1]
+            and abs(v2) < S[L + 2]
+            and abs(v3) < S[L + 3]
+            and abs(v4) < S[L + 4]
+            and abs(v5) < S[L + 5]
+        ):
+            flag = LOAD_CHECK
+    return (
+        s, a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, x, y, z,
+        v0, v1, v2, v3, v4, v5, flag,
+    )  # fmt: skip

@@ -532,7 +532,7 @@ class ContactModel:
         "_geometry",
         "_kernel",
         "_last_knot",
-        "_loads",
+        "_out",
         "_params",
         "_table",
         "_view_tick",
@@ -570,8 +570,9 @@ class ContactModel:
         kernel.init_state(
             self._P, self._W, self._N, flange[0], flange[1], flange[2] + sag, *flange
         )
-        # (loads, stud position) of the view, once the fast path has returned them
-        self._loads: tuple[Loads, Vec3] | None = None
+        # the compiled step's output at the view (its loads and stud position), once the
+        # fast path has returned it
+        self._out: tuple[Any, ...] | None = None
 
     # ------------------------------------------------------------------ driving
 
@@ -650,7 +651,7 @@ class ContactModel:
         while kernel.advance(self._P, self._W, self._N, self._table, self._KT, self._KP, target):
             self._fill()
         self._view_tick = target
-        self._loads = None
+        self._out = None
 
     def advance_knot_tick(self, tick: int, position: Vec3) -> tuple[Loads, Vec3]:
         """The plant's per-cycle path: :meth:`add_flange_knot_tick` then
@@ -694,9 +695,15 @@ class ContactModel:
         """The view at *tick* after a per-cycle step that returned *out* (status OK): its
         loads and stud position, as :meth:`advance_knot_tick` returns them."""
         self._last_knot = self._view_tick = tick
+        self._out = out
         loads = ((out[1], out[2], out[3]), (out[4], out[5], out[6]), (out[7], out[8], out[9]))
-        self._loads = result = (loads, (out[10], out[11], out[12]))
-        return result
+        return (loads, (out[10], out[11], out[12]))
+
+    def commit_out(self, tick: int, out: tuple[Any, ...]) -> None:
+        """:meth:`commit_step` for a caller that reads nothing of the view now: the loads
+        and stud position are built from *out* when asked."""
+        self._last_knot = self._view_tick = tick
+        self._out = out
 
     @property
     def kernel_state(self) -> tuple[Any, ...]:
@@ -734,8 +741,9 @@ class ContactModel:
     @property
     def stud_position(self) -> Vec3:
         """Stud tip position (m)."""
-        if self._loads is not None:
-            return self._loads[1]
+        out = self._out
+        if out is not None:
+            return (out[10], out[11], out[12])
         v = self._kernel.W_V
         x, y, z = self._W[v : v + 3].tolist()
         return (x, y, z)
@@ -751,8 +759,9 @@ class ContactModel:
         """Contact force, its moment about the F/T sensor origin and the inertial force
         ``m a`` at the current state (N, N m, N): the part of :meth:`snapshot` that the F/T
         sensor needs at every controller cycle, with the same values."""
-        if self._loads is not None:
-            return self._loads[0]
+        out = self._out
+        if out is not None:
+            return (out[1], out[2], out[3]), (out[4], out[5], out[6]), (out[7], out[8], out[9])
         f = self._forces()
         return (f[0], f[1], f[2]), (f[3], f[4], f[5]), (f[6], f[7], f[8])
 
@@ -797,8 +806,9 @@ class ContactModel:
         :meth:`snapshot`'s, without building the rest of it."""
         kernel = self._kernel
         f = self._forces()
-        if self._loads is not None:
-            stud = self._loads[1]
+        out = self._out
+        if out is not None:
+            stud = (out[10], out[11], out[12])
         else:
             v = kernel.W_V
             px, py, pz = self._W[v : v + 3].tolist()

@@ -489,6 +489,28 @@ class FTSensorModel:
             self._process_until(tick)
         return load
 
+    def add_load_trusted(self, t: float, load: Sequence[float]) -> None:
+        """The bookkeeping of :meth:`update_trusted` for a caller that has computed the load
+        itself, expression for expression as :meth:`true_load` (the plant's per-cycle
+        compiled call): *load* six finite floats ``(Fx..Tz)``, *t* a finite float not
+        before the previous update. Checked no further."""
+        tick = math.floor(t * self._fs + _TICK_TOLERANCE)
+        self._last_t = t
+        self._last_tick = tick
+        self._knot_t.append(t)
+        self._knot_w.extend(load)
+        if len(self._knot_t) == 1:
+            self._start(tick, list(load))
+        elif tick - self._processed_tick >= self._pending_ticks:
+            self._process_until(tick)
+
+    @property
+    def payload(self) -> tuple[float, float, float, float, float]:
+        """``(mass, gravity, com x, y, z)``: the constants of :meth:`true_load` (kg, m/s^2,
+        m in the sensor frame), for a caller that computes the load itself."""
+        cx, cy, cz = self._com
+        return (self._mass, self._params.gravity_m_s2, cx, cy, cz)
+
     def output_at(self, t: float) -> FTSample:
         """The latest 60 Hz sample at or before *t* (sample-and-hold).
 

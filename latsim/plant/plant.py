@@ -178,6 +178,21 @@ class Plant:
             ft_range=params.ft.range_limit,
         )
         """The protective stop's trip rule."""
+        axial, lateral, ft_limit = self.safety.limits
+        self._kernel_constants = np.array(
+            [
+                self._distal_mass,
+                *self.ft.payload,
+                *(v for row in _TOOL_ROWS for v in row),
+                1.0 if self.safety.enabled else 0.0,
+                axial,
+                lateral,
+                *ft_limit,
+            ],
+            dtype=np.float64,
+        )
+        """The per-cycle compiled call's constants (layout ``_cycle_kernel.S_*``)."""
+        assert self._kernel_constants.shape == (_cycle_kernel.S_SIZE,)
         self.stop: ProtectiveStop | None = None
         """The protective stop, once it tripped: the plant stands still from then on (the
         robot is stopped and nothing moves any more), so every later advance is a no-op."""
@@ -237,40 +252,52 @@ class Plant:
         safety = self.safety
         check = safety.enabled
         cycle_ticks = self.cycle_ticks
-        begin, time_of, update = ctl.begin_cycle, ctl.time_of_cycle, ft.update_trusted
-        commit, run = contact.commit_step, _cycle_kernel.cycle
+        begin, time_of = ctl.begin_cycle, ctl.time_of_cycle
+        add_load, update = ft.add_load_trusted, ft.update_trusted
+        commit, commit_out, run = contact.commit_step, contact.commit_out, _cycle_kernel.cycle
         C, at = ctl.motion_state
         P, W, N, table, KT, KP = contact.kernel_state
+        S = self._kernel_constants
+        load_ok = _cycle_kernel.LOAD_OK
         while cycle < target_cycle:
             if cycle >= self._next_retime:
                 self._retime()
             active = begin()
             cycle += 1
             tick = cycle * cycle_ticks
-            # the controller's motion and the contact step in one compiled call
+            # the controller's motion, the contact step, the F/T load and the protective
+            # stop's comparisons in one compiled call
             if active is None:  # halted: no motion, the contact still runs
-                out = run(C, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, at, P, W, N, table, KT, KP, tick)
+                out = run(
+                    C, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, at, P, W, N, table, KT, KP, tick, S
+                )
             else:
                 (r0, r1, r2), (f0, f1, f2) = active
-                out = run(C, True, r0, r1, r2, f0, f1, f2, at, P, W, N, table, KT, KP, tick)
-            position = (out[13], out[14], out[15])
+                out = run(C, True, r0, r1, r2, f0, f1, f2, at, P, W, N, table, KT, KP, tick, S)
             if out[0] == _OK:
+                if out[22] == load_ok:
+                    commit_out(tick, out)
+                    add_load(time_of(cycle), out[16:22])
+                    continue
                 (force, moment, inertial), stud = commit(tick, out)
+            elif out[0] == _cycle_kernel.NOT_FINITE:
+                # nothing appended: the checked path raises (or accepts an overflow)
+                (force, moment, inertial), stud = contact.advance_knot_tick(tick, out[13:16])
+                P, W, N, table, KT, KP = contact.kernel_state
             else:
-                if out[0] == _cycle_kernel.NOT_FINITE:
-                    # nothing appended: the checked path raises (or accepts an overflow)
-                    (force, moment, inertial), stud = contact.advance_knot_tick(tick, position)
-                else:
-                    out = contact.resume_step(tick, position, out)
-                    (force, moment, inertial), stud = commit(tick, out)
+                position = out[13:16]
+                out = contact.resume_step(tick, position, out)
+                (force, moment, inertial), stud = commit(tick, out)
+                out = (*out, *position)
                 P, W, N, table, KT, KP = contact.kernel_state  # the knot arrays may grow
+            # the checked path (a cycle the compiled call did not finish, a possible stop)
             t = time_of(cycle)
             # task frame -> sensor (tool) frame: R^T v with R = diag(1, -1, -1)
             wrench = (force[0], -force[1], -force[2], moment[0], -moment[1], -moment[2])
             accel = (inertial[0] / mass, inertial[1] / mass, inertial[2] / mass)
             load = update(t, wrench, _TOOL_ROWS, accel)
             if check:
-                fx, fy, fz = position
+                fx, fy, fz = out[13:16]
                 sx, sy, sz = stud
                 stop = safety.check(t, (sx - fx, sy - fy, sz - fz), load)
                 if stop is not None:

@@ -111,6 +111,12 @@ class ProtectiveStopMonitor:
         self._ft_limit = tuple(params.ft_overload_fraction * r for r in ft_range)
 
     @property
+    def limits(self) -> tuple[float, float, tuple[float, ...]]:
+        """``(axial, lateral, F/T limits)``: the trip thresholds :meth:`check` compares with,
+        for a caller that runs its comparisons compiled (the plant's per-cycle call)."""
+        return self._axial, self._lateral, self._ft_limit
+
+    @property
     def thresholds(self) -> dict[str, float]:
         """Every trip threshold by cause (m for the unit, N and N m for the F/T)."""
         out = {"opr-x": self._lateral, "opr-y": self._lateral, "opr-z": self._axial}

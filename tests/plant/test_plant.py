@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -14,7 +15,9 @@ from latsim.errors import ConfigError
 from latsim.geometry import gravity_wrench_in_sensor
 from latsim.plant import EgmControllerModel, Plant, PlantParams
 from latsim.plant.contact import ContactModel
-from latsim.plant.safety import ProtectiveStopParams
+from latsim.plant.ft_sensor import FTSample, FTSensorModel
+from latsim.plant.plant import TOOL_ROTATION
+from latsim.plant.safety import ProtectiveStop, ProtectiveStopMonitor, ProtectiveStopParams
 from latsim.sim.cell import plant_params
 from latsim.sim.scenario import load
 
@@ -284,3 +287,77 @@ def test_a_controller_position_that_is_not_finite_is_refused_by_the_contact_mode
     C[at + 1] = np.nan  # a broken motion state: the contact model must not take it
     with pytest.raises(ConfigError, match="three finite floats"):
         plant.step_cycle()
+
+
+def _reference_run(
+    params: PlantParams, cycles: int, seed: int = 0
+) -> tuple[list[list[float]], list[FTSample], ProtectiveStop | None, int]:
+    """The plant's cycle as the Python models stepped in turn: controller, contact, the F/T
+    sensor's checked update and the protective stop's monitor (the oracle of the compiled
+    per-cycle call). Returns the loads, the F/T samples, the stop and the cycles run."""
+    ft_rng, _ = np.random.default_rng(seed).spawn(2)
+    ctl = EgmControllerModel(params.controller, params.start_tcp_m)
+    contact = ContactModel(params.task, params.contact, params.start_tcp_m)
+    ft = FTSensorModel(params.ft, ft_rng)
+    unit = params.contact
+    monitor = ProtectiveStopMonitor(
+        params.safety,
+        axial_yield_m=unit.opr_axial_preload_n / unit.opr_stiff_n_per_m,
+        axial_stroke_m=unit.opr_axial_stroke_m,
+        lateral_yield_m=unit.opr_lateral_preload_n / unit.opr_stiff_n_per_m,
+        lateral_stroke_m=unit.opr_lateral_stroke_m,
+        ft_range=params.ft.range_limit,
+    )
+    cycle_ticks = round(params.controller.cycle_s * 3000)
+    loads, stop, k = [], None, 0
+    for k in range(cycles):
+        if k % 3 == 0:
+            ctl.set_reference(setpoint(k))
+        ctl.step_cycle()
+        (force, moment, inertial), stud = contact.advance_knot_tick(
+            (k + 1) * cycle_ticks, ctl.position
+        )
+        wrench = np.array([*force, *moment]) * [1, -1, -1, 1, -1, -1]
+        accel = np.array(inertial) / unit.distal_mass_kg
+        load = ft.update(ctl.time_s, wrench, TOOL_ROTATION, accel)
+        loads.append(load)
+        deflection = tuple(s - p for s, p in zip(stud, ctl.position, strict=True))
+        stop = monitor.check(ctl.time_s, deflection, load)  # type: ignore[arg-type]
+        if stop is not None:
+            break
+    return loads, ft.samples_after(-math.inf), stop, k + 1
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        PARAMS,
+        FORMER,
+        replace(FORMER, safety=ProtectiveStopParams(ft_overload_fraction=0.02)),
+    ],
+    ids=["no-stop", "opr-stop", "ft-stop"],
+)
+def test_the_per_cycle_call_loads_the_ft_sensor_and_stops_as_the_python_models(
+    params: PlantParams,
+) -> None:
+    # the compiled per-cycle call computes the F/T's noise-free load and runs the stop's
+    # comparisons: every F/T sample and the stop (its cycle, cause and values) must be what
+    # the Python models compute, stepped in turn
+    cycles = 1500
+    loads, samples, stop, ran = _reference_run(params, cycles)
+    plant = make_plant(params)
+    for k in range(cycles):
+        if k % 3 == 0:
+            plant.set_setpoint(setpoint(k))
+        plant.step_cycle()
+        if plant.stop is not None:
+            break
+    assert plant.stop == stop
+    assert plant.controller.cycle == ran
+    assert plant.ft.samples_after(-math.inf) == samples
+    assert plant.ft._knot_w[-6:] == loads[-1]
+    if params is not PARAMS:
+        assert stop is not None
+    if params.safety.ft_overload_fraction < 1:
+        assert stop is not None
+        assert stop.cause.startswith("ft-")
