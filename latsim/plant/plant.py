@@ -21,8 +21,9 @@ the TCP is one constant transform.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -192,6 +193,8 @@ class Plant:
             dtype=np.float64,
         )
         """The per-cycle compiled call's constants (layout ``_cycle_kernel.S_*``)."""
+        self._run: Callable[..., tuple[Any, ...]] | None = None
+        """The per-cycle compiled call's entry point (on the first advance)."""
         assert self._kernel_constants.shape == (_cycle_kernel.S_SIZE,)
         self.stop: ProtectiveStop | None = None
         """The protective stop, once it tripped: the plant stands still from then on (the
@@ -254,10 +257,15 @@ class Plant:
         cycle_ticks = self.cycle_ticks
         begin, time_of = ctl.begin_cycle, ctl.time_of_cycle
         add_load, update = ft.add_load_trusted, ft.update_trusted
-        commit, commit_out, run = contact.commit_step, contact.commit_out, _cycle_kernel.cycle
+        commit, commit_out = contact.commit_step, contact.commit_out
         C, at = ctl.motion_state
         P, W, N, table, KT, KP = contact.kernel_state
         S = self._kernel_constants
+        run = self._run
+        if run is None:
+            run = self._run = _cycle_kernel.entry_point(
+                C, True, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, at, P, W, N, table, KT, KP, 0, S
+            )
         load_ok = _cycle_kernel.LOAD_OK
         while cycle < target_cycle:
             if cycle >= self._next_retime:

@@ -6,6 +6,7 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -13,7 +14,7 @@ from hypothesis import strategies as st
 
 from latsim.errors import ConfigError
 from latsim.geometry import gravity_wrench_in_sensor
-from latsim.plant import EgmControllerModel, Plant, PlantParams
+from latsim.plant import EgmControllerModel, Plant, PlantParams, _cycle_kernel
 from latsim.plant.contact import ContactModel
 from latsim.plant.ft_sensor import FTSample, FTSensorModel
 from latsim.plant.plant import TOOL_ROTATION
@@ -361,3 +362,23 @@ def test_the_per_cycle_call_loads_the_ft_sensor_and_stops_as_the_python_models(
     if params.safety.ft_overload_fraction < 1:
         assert stop is not None
         assert stop.cause.startswith("ft-")
+
+
+def test_the_plants_entry_point_is_the_dispatchers_compiled_cycle() -> None:
+    # the plant calls the compiled cycle's entry point, skipping the dispatcher: it must be
+    # the overload the dispatcher picks for the plant's arguments, and give its results
+    plant = make_plant()
+    plant.set_setpoint(setpoint(0))
+    plant.step_cycle()
+    C, at = plant.controller.motion_state
+    P, W, N, table, KT, KP = plant.contact.kernel_state
+    S = plant._kernel_constants
+    args = (C, True, 0.01, 0.0, 0.2, 0.0, 0.0, 0.0, at, P, W, N, table, KT, KP, 0, S)
+    sig = tuple(numba.typeof(a) for a in args)
+    assert plant._run is _cycle_kernel.cycle.overloads[sig].entry_point
+    saved = [a.copy() for a in (C, P, W, N, table, KT, KP)]
+    tick = plant.tick + plant.cycle_ticks
+    via_dispatcher = _cycle_kernel.cycle(*args[:15], tick, S)
+    for a, b in zip((C, P, W, N, table, KT, KP), saved, strict=True):
+        a[...] = b
+    assert plant._run(*args[:15], tick, S) == via_dispatcher
