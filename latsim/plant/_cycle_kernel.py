@@ -167,7 +167,7 @@ def entry_point(*args: Any) -> Any:
     4 ms cycle's 7). The caller must pass arguments of exactly these types on every call
     (the plant's arrays keep their dtypes and layout when they grow; its scalars are bools,
     ints and floats); the entry point converts scalars and does not check arrays."""
-    sig = tuple(typeof(a) for a in args)
+    sig = tuple(typeof(a) for a in args)  # type: ignore[no-untyped-call]
     entry = _ENTRIES.get(sig)
     if entry is None:
         entry = _ENTRIES[sig] = cycle.compile(sig)
