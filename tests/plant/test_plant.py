@@ -313,7 +313,7 @@ def _reference_run(
     loads, stop, k = [], None, 0
     for k in range(cycles):
         if k % 3 == 0:
-            ctl.set_reference(setpoint(k))
+            ctl.set_reference(setpoint(k // 3))
         ctl.step_cycle()
         (force, moment, inertial), stud = contact.advance_knot_tick(
             (k + 1) * cycle_ticks, ctl.position
@@ -330,26 +330,27 @@ def _reference_run(
 
 
 @pytest.mark.parametrize(
-    "params",
+    ("params", "cause"),
     [
-        PARAMS,
-        FORMER,
-        replace(FORMER, safety=ProtectiveStopParams(ft_overload_fraction=0.02)),
+        (PARAMS, None),
+        (FORMER, "opr-z"),
+        (replace(FORMER, safety=ProtectiveStopParams(ft_overload_fraction=0.5)), "ft-ty"),
+        (replace(PAPER, safety=ProtectiveStopParams(opr_trip_fraction=0.3)), "opr-z"),
     ],
-    ids=["no-stop", "opr-stop", "ft-stop"],
+    ids=["no-stop", "opr-stop", "ft-stop", "opr-stop-early"],
 )
 def test_the_per_cycle_call_loads_the_ft_sensor_and_stops_as_the_python_models(
-    params: PlantParams,
+    params: PlantParams, cause: str | None
 ) -> None:
     # the compiled per-cycle call computes the F/T's noise-free load and runs the stop's
     # comparisons: every F/T sample and the stop (its cycle, cause and values) must be what
     # the Python models compute, stepped in turn
-    cycles = 1500
+    cycles = 3000
     loads, samples, stop, ran = _reference_run(params, cycles)
     plant = make_plant(params)
     for k in range(cycles):
         if k % 3 == 0:
-            plant.set_setpoint(setpoint(k))
+            plant.set_setpoint(setpoint(k // 3))
         plant.step_cycle()
         if plant.stop is not None:
             break
@@ -357,11 +358,7 @@ def test_the_per_cycle_call_loads_the_ft_sensor_and_stops_as_the_python_models(
     assert plant.controller.cycle == ran
     assert plant.ft.samples_after(-math.inf) == samples
     assert plant.ft._knot_w[-6:] == loads[-1]
-    if params is not PARAMS:
-        assert stop is not None
-    if params.safety.ft_overload_fraction < 1:
-        assert stop is not None
-        assert stop.cause.startswith("ft-")
+    assert (stop and stop.cause) == cause
 
 
 def test_the_plants_entry_point_is_the_dispatchers_compiled_cycle() -> None:
