@@ -433,15 +433,7 @@ class FTSensorModel:
                 f"F/T update at t={t!r} s is before the previous update at t={self._last_t!r} s"
             )
         load = self.true_load(contact_wrench_sensor, R_wf, accel_world)
-        tick = math.floor(t * self._fs + _TICK_TOLERANCE)
-        self._last_t = t
-        self._last_tick = tick
-        self._knot_t.append(t)
-        self._knot_w.extend(load)
-        if len(self._knot_t) == 1:
-            self._start(tick, load)
-        elif tick - self._processed_tick >= self._pending_ticks:
-            self._process_until(tick)
+        self.add_load_trusted(t, load)
         return load
 
     def update_trusted(
@@ -478,15 +470,7 @@ class FTSensorModel:
         ]
         if not math.isfinite(c0 + c1 + c2 + c3 + c4 + c5 + fx + fy + fz):
             return self.update(t, contact_wrench_sensor, R_rows, accel_world)
-        tick = math.floor(t * self._fs + _TICK_TOLERANCE)
-        self._last_t = t
-        self._last_tick = tick
-        self._knot_t.append(t)
-        self._knot_w.extend(load)
-        if len(self._knot_t) == 1:
-            self._start(tick, load)
-        elif tick - self._processed_tick >= self._pending_ticks:
-            self._process_until(tick)
+        self.add_load_trusted(t, load)
         return load
 
     def add_load_trusted(self, t: float, load: Sequence[float]) -> None:
