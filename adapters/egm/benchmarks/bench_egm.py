@@ -36,11 +36,10 @@ import argparse
 import json
 import os
 import re
-import select
-import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -81,6 +80,10 @@ class BusyPolicy:
         return self._inner.predict(history)
 
 
+CONTROLLER_START_BUDGET_S = 60.0
+"""How long the virtual controller's interpreter may take to send its first sample."""
+
+
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -108,9 +111,14 @@ def bench(
         PathPolicy.insertion(scenario.task, 0.02, start=tuple(scenario.setup.start_tcp_m)),
         work_ms / 1000.0,
     )
+    # the runner serves the controller's whole life: it enters its loop before the
+    # controller's first sample and stops only after the controller has sent its last, so
+    # every sample the controller classifies fell inside the runner's serving window (a
+    # runner that starts after the first sample, or stops while the controller still sends,
+    # would be charged with misses that are the bench's own)
     config = RunnerConfig(
         "lae",
-        duration_s=duration_s,
+        duration_s=duration_s + CONTROLLER_START_BUDGET_S,
         stop_when_seated=False,
         inference_worker=worker,
         gc_between_cycles=gc_between_cycles,
@@ -123,7 +131,7 @@ def bench(
         [
             sys.executable, "-m", "latsim_egm", "virtual-controller",
             "--sensor", f"127.0.0.1:{port}", "--sample-rate-ms", f"{rate_ms:g}",
-            "--duration-s", f"{duration_s + 60.5:g}", "--scenario", str(scenario_path),
+            "--duration-s", f"{duration_s:g}", "--scenario", str(scenario_path),
             *(
                 ["--realtime-priority", str(controller_priority)]
                 if controller_priority is not None
@@ -134,16 +142,27 @@ def bench(
         stderr=subprocess.DEVNULL,
         text=True,
     )  # fmt: skip
+    collected: dict[str, str] = {}
+
+    def stop_with_the_controller() -> None:
+        # the controller ends by itself after duration_s of samples and prints its counters
+        collected["out"], _ = controller.communicate()
+        time.sleep(0.1)  # its last reply is in flight
+        runner.stop.set()
+
+    watcher = threading.Thread(target=stop_with_the_controller, daemon=True)
+    watcher.start()
     try:
-        # the controller's interpreter takes a while to start: time the run from its first
-        # EgmRobot, not from the runner's start
-        if not select.select([server.fileno()], [], [], 60.0)[0]:
-            raise RuntimeError("the virtual controller sent nothing within 60 s")
         result = runner.run()
         for warning in runner.warnings:
             print(f"warning: {warning}", file=sys.stderr)
-        controller.send_signal(signal.SIGINT)  # it prints its counters and exits
-        out, _ = controller.communicate(timeout=30.0)
+        if result.metadata["reason"] != "stopped":
+            raise RuntimeError(
+                f"the runner ended ({result.metadata['reason']}) before the virtual "
+                f"controller finished: did it start within {CONTROLLER_START_BUDGET_S:g} s?"
+            )
+        watcher.join(timeout=30.0)
+        out = collected.get("out", "")
     finally:
         controller.kill()
         runner.close()
@@ -313,9 +332,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{started} s, "
                 f"not in the run); garbage collector {collector}) in this process at real "
                 "time; the virtual controller in a "
-                "subprocess on loopback. Times: just after `recvfrom` of the newest EgmRobot "
-                "to just after `sendto` of its reply. Missed cycles: EgmRobot superseded in "
-                "a drain (not answered) and controller samples that found no reply; by cause: "
+                "subprocess on loopback, sending for the row's duration; the runner is in "
+                "its loop before the controller's first sample and stops after its last, so "
+                "every sample falls in the runner's serving window. Times: just after "
+                "`recvfrom` of the newest EgmRobot to just after `sendto` of its reply. "
+                "Missed cycles: EgmRobot superseded in a drain (not answered) and controller "
+                "samples that found no reply; by cause: "
                 "*runner* (no reply within one period of the EgmRobot's send, what a "
                 "hardware-clocked IRC5 would count) and *controller* (the reply was in time "
                 "but the virtual controller sent late and read the next sample first). VC: "
