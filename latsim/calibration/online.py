@@ -150,7 +150,8 @@ class LagFit:
 
     :param t_s: capture time of the window's newest feedback sample.
     :param lag_s: the best lag ``D + T`` (s), or NaN when the fit could not be made.
-    :param relative_residual: RMS residual at the best lag over the command's RMS spread.
+    :param relative_residual: RMS residual at the best lag over the RMS spread of the
+        modelled feedback.
     :param path_m: commanded path length over the (shifted) window.
     :param accepted: whether the fit passed every gate and entered the estimate.
     :param reason: ``"accepted"``, ``"no-excitation"``, ``"not-tracking"``, ``"range-end"``
@@ -223,19 +224,6 @@ class OnlineLatencyEstimator:
         incoming.append((t, (x, y, z)))
         if len(incoming) >= _INCOMING_MAX:
             self._take_commands()
-
-    def add_command_xyz(self, t_s: float, x: float, y: float, z: float) -> None:
-        """:meth:`add_command` of a position given as three floats (the same checks, errors
-        and state; for a caller on a per-cycle path, e.g. the ``alae`` executor)."""
-        # finite and in order (a finite sum that overflows takes the checked path)
-        if t_s >= self._last_cmd_t and (t_s + x + y + z) * 0.0 == 0.0:
-            self._last_cmd_t = t_s
-            incoming = self._incoming
-            incoming.append((t_s, (x, y, z)))
-            if len(incoming) >= _INCOMING_MAX:
-                self._take_commands()
-        else:
-            self.add_command(t_s, (x, y, z))
 
     def add_command_array(self, t_s: float, target: FloatArray) -> None:
         """:meth:`add_command` of a target array's first three numbers, read when a fit is

@@ -497,14 +497,6 @@ class EgmControllerModel:
         :meth:`begin_cycle`'s caller runs the motion on)."""
         return self._C, self._position_at
 
-    def step(self) -> tuple[float, Vec3]:
-        """:meth:`step_cycle`, then the new boundary's :attr:`time_s` and :attr:`position`
-        (one call for a plant stepping every cycle)."""
-        self.step_cycle()
-        i = self._position_at
-        x, y, z = self._C[i : i + 3].tolist()
-        return self._t0 + self._cycle * self._params.cycle_s, (x, y, z)
-
     def advance_cycles(self, n: int) -> None:
         """Advance *n* >= 0 cycles.
 

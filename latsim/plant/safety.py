@@ -140,17 +140,6 @@ class ProtectiveStopMonitor:
             return ProtectiveStop(t_s, "opr-x", dx, lateral)
         if abs(dy) >= lateral:
             return ProtectiveStop(t_s, "opr-y", dy, lateral)
-        v0, v1, v2, v3, v4, v5 = load
-        l0, l1, l2, l3, l4, l5 = self._ft_limit
-        if (
-            abs(v0) < l0
-            and abs(v1) < l1
-            and abs(v2) < l2
-            and abs(v3) < l3
-            and abs(v4) < l4
-            and abs(v5) < l5
-        ):
-            return None  # the usual case, unrolled; anything else (NaN too) takes the loop
         for axis, value, limit in zip(FT_AXES, load, self._ft_limit, strict=True):
             if abs(value) >= limit:
                 return ProtectiveStop(t_s, f"ft-{axis}", value, limit)

@@ -30,7 +30,6 @@ listing order or a random draw.
 from __future__ import annotations
 
 import hashlib
-import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -71,7 +70,7 @@ from latsim.report.sweep_data import (
 )
 from latsim.report.table import median_table, report_markdown
 from latsim.report.timing import pick_timing_runs, timing_figure
-from latsim.sweep.pool import InterruptiblePool
+from latsim.sweep.pool import InterruptiblePool, default_workers
 from latsim.trace import read_trace
 
 STATS_FILE: Final[str] = "stats.csv"
@@ -126,11 +125,6 @@ def stats_csv_text(stats: pd.DataFrame) -> str:
     """The ``stats.csv`` text: full float precision, ``\\n`` line ends, no index."""
     text: str = stats.to_csv(index=False, lineterminator="\n")
     return text
-
-
-def report_workers(jobs: int | None) -> int:
-    """The worker processes of a report: *jobs*, default the CPU count."""
-    return jobs if jobs is not None else max(1, os.cpu_count() or 1)
 
 
 def _batches(paths: Sequence[Path], count: int) -> list[tuple[Path, ...]]:
@@ -202,7 +196,7 @@ def build_report(sweep_dir: str | Path, *, jobs: int | None = None) -> ReportFil
     progress_pngs = tuple(
         figures / f"progress_{latency_label(latency)}ms.png" for latency in table.latencies
     )
-    workers = report_workers(jobs)
+    workers = default_workers(jobs)
     with InterruptiblePool(workers if workers > 1 else 0) as pool:
         # the box plots need no trace: drawn while the traces are read
         first: list[Task] = [

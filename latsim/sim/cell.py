@@ -30,7 +30,6 @@ import math
 
 import numpy as np
 import simpy
-from simpy.events import NORMAL
 
 from latsim.chunk import FloatArray
 from latsim.clock import SimClock
@@ -43,7 +42,7 @@ from latsim.sim.devices import (
     Vec3,
     spawn_generators,
 )
-from latsim.sim.events import Callback, call_now
+from latsim.sim.events import Callback, call_again, call_now
 from latsim.sim.realtime import RealtimeMonitor
 from latsim.sim.scenario import Scenario
 from latsim.sim.sensors import BoolArray, SimulatedSensors
@@ -158,7 +157,6 @@ class Cell:
         sensors, device, feedback_row = self.sensors, self.device, self._feedback_row
         timeout_ticks, dwell = self._timeout_ticks, self._dwell_s
         start = self._start_tcp
-        schedule = env.schedule
         set_trusted, set_checked = plant.set_setpoint_trusted, plant.set_setpoint
 
         def cycle(event: simpy.Event) -> None:
@@ -216,9 +214,7 @@ class Cell:
             if device.finished:
                 self._finish(plant.readout.seated, now, "operator-done")
                 return
-            # call_again(event, plant.sample_ticks, cycle), inline: every cycle
-            event.callbacks = [cycle]
-            schedule(event, NORMAL, plant.sample_ticks)
+            call_again(event, plant.sample_ticks, cycle)
 
         return cycle
 
@@ -255,7 +251,6 @@ class Cell:
         rescheduled at every frame instant: the pose each frame is filmed from (the plant
         state of the last controller cycle)."""
         env, capture, frame_ticks = self.env, self.sensors.capture_frame, self.plant.frame_ticks
-        schedule = env.schedule
         next_frame = 0
 
         def frames(event: simpy.Event) -> None:
@@ -263,9 +258,7 @@ class Cell:
             while next_frame <= env.now:
                 capture(next_frame)
                 next_frame += frame_ticks
-            # call_again(event, next_frame - int(env.now), frames), inline: 60 times a second
-            event.callbacks = [frames]
-            schedule(event, NORMAL, next_frame - int(env.now))
+            call_again(event, next_frame - int(env.now), frames)
 
         return frames
 

@@ -83,6 +83,11 @@ _WAKE_S = 0.1
 """Longest wait for results before the parent looks at signals again."""
 
 
+def default_workers(jobs: int | None) -> int:
+    """The worker processes of a sweep or a report: *jobs*, default the CPU count."""
+    return jobs if jobs is not None else max(1, os.cpu_count() or 1)
+
+
 def install_stop_handlers(handler: Callable[[int, FrameType | None], None]) -> dict[int, Any]:
     """Install *handler* for SIGTERM unless it is ignored, and for SIGINT only where it
     would raise ``KeyboardInterrupt`` (an ignored or custom handler is left alone); call

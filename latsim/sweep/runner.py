@@ -78,7 +78,7 @@ from latsim.sweep.plan import (
     policy_key,
     rollout_specs,
 )
-from latsim.sweep.pool import InterruptiblePool, WorkerDied
+from latsim.sweep.pool import InterruptiblePool, WorkerDied, default_workers
 from latsim.sweep.results import (
     ERROR_KEY,
     ERROR_REASON,
@@ -644,7 +644,7 @@ def run_sweep(
     root = Path(out)
     paths = SweepPaths.of(root, scenario)
     paths.runs.mkdir(parents=True, exist_ok=True)
-    workers = jobs if jobs is not None else max(1, os.cpu_count() or 1)
+    workers = default_workers(jobs)
     if scheduler is not None:
         from latsim.sweep.dask_backend import check_scheduler
 

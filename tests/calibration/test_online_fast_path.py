@@ -69,7 +69,7 @@ def streams(draw: st.DrawFn) -> list[tuple[str, float, tuple[float, float, float
 
 
 @settings(max_examples=40, deadline=None)
-@given(streams(), st.sampled_from(["tuple", "xyz", "array"]))
+@given(streams(), st.sampled_from(["tuple", "array"]))
 def test_waiting_commands_give_the_eager_estimators_fits_bit_for_bit(
     events: list[tuple[str, float, tuple[float, float, float]]], form: str
 ) -> None:
@@ -80,8 +80,6 @@ def test_waiting_commands_give_the_eager_estimators_fits_bit_for_bit(
             eager.add_command(t, p)
             if form == "tuple":
                 lazy.add_command(t, p)
-            elif form == "xyz":
-                lazy.add_command_xyz(t, *p)
             else:
                 target = np.array([*p, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0])
                 target.setflags(write=False)
@@ -125,7 +123,6 @@ def test_the_fast_forms_raise_the_checked_forms_errors(
         estimator.add_feedback(1.0, (0.0, 0.0, 0.0))
         return estimator
 
-    assert _error(fresh().add_command_xyz, t, *p) == _error(fresh().add_command, t, p)
     assert _error(fresh().add_feedback_xyz, t, *p) == _error(fresh().add_feedback, t, p)
     if all(map(math.isfinite, p)):
         assert _error(fresh().add_command_array, t, np.array(p)) == _error(
@@ -143,7 +140,7 @@ def test_a_non_finite_array_command_raises_when_taken_in() -> None:
 def test_commands_without_feedback_stay_bounded() -> None:
     estimator = OnlineLatencyEstimator(0.1, OnlineEstimatorParams(keep_s=2.0))
     for k in range(5000):
-        estimator.add_command_xyz(0.012 * k, 0.001 * k, 0.0, 0.0)
-    assert len(estimator._incoming) < 256
+        estimator.add_command_array(0.012 * k, np.array([0.001 * k, 0.0, 0.0]))
+    assert len(estimator._cmd_t) > 0  # taken in without a fit ever being due
     assert len(estimator._cmd_t) <= 2.0 / 0.012 + 3
     assert len(estimator._cmd_f) <= len(estimator._cmd_t)

@@ -75,11 +75,7 @@ def _run(seed: int, cycles: int) -> None:
             )
             new.retime(step)
             old.retime(step)
-        if rng.random() < 0.5:
-            new.step_cycle()
-        else:
-            t, position = new.step()
-            assert (t, position) == (new.time_s, new.position)
+        new.step_cycle()
         old.step_cycle()
         assert _state(new) == _state(old), k
 

@@ -161,17 +161,6 @@ def test_the_trusted_setpoint_path_drives_the_plant_as_the_checked_one() -> None
     assert trusted.read_ft(3.6, -np.inf) == checked.read_ft(3.6, -np.inf)
 
 
-def test_the_controllers_step_returns_the_new_boundarys_time_and_position() -> None:
-    stepped, reference = make_plant().controller, make_plant().controller
-    for k in range(300):
-        if k % 3 == 0:
-            stepped.set_reference(setpoint(k))
-            reference.set_reference(setpoint(k))
-        t, position = stepped.step()
-        reference.step_cycle()
-        assert (t, position) == (reference.time_s, reference.position)
-
-
 def test_the_tool_rows_the_ft_model_reads_are_the_tool_rotation() -> None:
     from latsim.plant.plant import _TOOL_ROWS, TOOL_ROTATION
 
@@ -189,9 +178,9 @@ def test_the_tool_rows_the_ft_model_reads_are_the_tool_rotation() -> None:
         max_size=6,
     )
 )
-def test_the_stop_checks_unrolled_path_trips_as_the_loop(load_: list[float]) -> None:
-    """The monitor's unrolled F/T test returns what its loop over the axes returns (the
-    loop is the rule: first axis at or over its limit, a NaN never trips)."""
+def test_the_stops_ft_check_trips_on_the_first_axis_at_its_limit(load_: list[float]) -> None:
+    """The monitor's F/T test: the first axis at or over its limit trips, a NaN never
+    trips."""
     from latsim.plant.safety import FT_AXES
 
     monitor = make_plant(PAPER).safety
