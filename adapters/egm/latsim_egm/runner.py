@@ -242,9 +242,9 @@ class EgmRunner:
         self.faults: list[tuple[float, str, bool, str]] = []
         self._worker: InferenceWorker | None = None
         self.worker_startup_s: float | None = None
+        """Wall seconds the worker took to start and load the policy (:meth:`prepare`)."""
         self.warnings: list[str] = []
         """What the run could not do as configured (e.g. real-time priority refused)."""
-        """Wall seconds the worker took to start and load the policy (:meth:`prepare`)."""
 
     @property
     def session(self) -> EgmSession:
@@ -345,7 +345,6 @@ class EgmRunner:
         silent = False
         force_reported = False
         reason = "duration"
-        in_flight = 0
         server_fd, worker_fd = server.fileno(), worker.fileno()
         watched = [server_fd, worker_fd]
         failed: InferenceFailed | None = None
@@ -367,7 +366,7 @@ class EgmRunner:
             if worker_fd in ready and poll.feedback is None and failed is None:
                 # between cycles: hand over the chunks and ask for the next inference
                 try:
-                    in_flight -= self._take_chunks(runtime, worker, clock.now())
+                    self._take_chunks(runtime, worker, clock.now())
                 except InferenceFailed as exc:
                     failed = exc
                     watched = [server_fd]  # a dead child's pipe stays readable
@@ -422,7 +421,6 @@ class EgmRunner:
             # -- after the reply: inference, trace ---------------------------------------
             if failed is None:
                 for request in requests:
-                    in_flight += 1
                     worker.submit(request)
             if self.safety.force_fault is not None and not force_reported:
                 force_reported = True
@@ -500,22 +498,18 @@ class EgmRunner:
             reason = "inference-failed"
         return self._result(runtime, reason, onset, completion, now, failed)
 
-    def _take_chunks(self, runtime: Runtime, worker: InferenceWorker, now: float) -> int:
-        """Give the executor every finished chunk (off the reply path); returns how many.
+    def _take_chunks(self, runtime: Runtime, worker: InferenceWorker, now: float) -> None:
+        """Give the executor every finished chunk (off the reply path).
 
         A chunk that finished while a reply was being made waits for the next gap between
         cycles (the worker's wake-up keeps the select ready), at most one cycle: that is
         what the simulated cell does too, where a chunk is used from the first command
         cycle after its arrival.
         """
-        taken = 0
         for request, result in worker.take():
-            taken += 1
             following = runtime.on_chunk(request, result, now, compute_s=result.compute_s)
             if following is not None:
                 worker.submit(following)
-                taken -= 1  # in flight again
-        return taken
 
     def _feedforward(self, command: Command, decision: Decision) -> CartesianVelocity:
         """The ``speedRef`` for this reply (see :attr:`RunnerConfig.speed_feedforward`)."""

@@ -335,7 +335,7 @@ class VirtualController:
         f = self.faults
         return not _in(f.motors_off, t), not _in(f.rapid_stopped, t)
 
-    def _sample(self, k: int, t: float, now: float, due: float | None = None) -> None:
+    def _sample(self, k: int, t: float, now: float, due: float) -> None:
         stats, plant = self.stats, self.plant
         stats.samples += 1
         motors_on, rapid_running = self._allowed(t)
@@ -380,11 +380,10 @@ class VirtualController:
         self._flush(now)
         if stats.sent > sent and self._lossless:
             self.misses.sent(at)
-            if due is not None:
-                late = at - due
-                stats.max_send_lateness_s = max(stats.max_send_lateness_s, late)
-                if late > LATE_SEND_S:
-                    stats.late_sends += 1
+            late = at - due
+            stats.max_send_lateness_s = max(stats.max_send_lateness_s, late)
+            if late > LATE_SEND_S:
+                stats.late_sends += 1
 
     def _recv(self, now: float) -> bytes:
         """One datagram; its arrival time (on the clock) goes to :attr:`misses`."""
@@ -403,10 +402,9 @@ class VirtualController:
         return data
 
     def _read(
-        self, t: float, allowed: bool, now: float | None = None
+        self, t: float, allowed: bool, now: float
     ) -> tuple[tuple[float, float, float], tuple[float, float, float] | None] | None:
         stats = self.stats
-        now = self._clock.now() if now is None else now
         newest: tuple[tuple[float, float, float], tuple[float, float, float] | None] | None = None
         got = False
         while True:
