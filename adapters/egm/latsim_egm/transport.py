@@ -34,6 +34,7 @@ import struct
 import sys
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from latsim.clock import Clock
 from latsim.errors import ConfigError
@@ -48,6 +49,32 @@ _TIMESPEC = struct.Struct("@qq")
 _CMSG_SPACE = socket.CMSG_SPACE(16)
 
 MAX_DATAGRAM = 65535
+
+
+def enable_arrival_stamps(sock: socket.socket) -> bool:
+    """Ask the kernel to stamp each datagram's arrival on *sock* (Linux ``SO_TIMESTAMPNS``);
+    whether it will (elsewhere, or if refused, arrival is the read time)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    except OSError:
+        return False
+    return True
+
+
+def recv_stamped(sock: socket.socket) -> tuple[bytes, Any, float | None]:
+    """One datagram from a socket with :func:`enable_arrival_stamps` on: its bytes, its
+    sender and its age (wall seconds since the kernel stamped its arrival; ``None`` without
+    a stamp)."""
+    data, ancillary, _, addr = sock.recvmsg(MAX_DATAGRAM, _CMSG_SPACE)
+    for level, kind, payload in ancillary:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(payload) >= 16:
+            sec, nsec = _TIMESPEC.unpack_from(payload)
+            return data, addr, time.time() - (sec + nsec * 1e-9)
+    return data, addr, None
+
+
 """Receive buffer per datagram: a full RW7 EgmRobot with 40 RAPID dnums is about 1 kB
 (abb_libegm's 1024-byte buffer would truncate it)."""
 
@@ -107,14 +134,8 @@ class EgmServer:
             self._sock.close()
             raise ConfigError(f"--listen {listen[0]}:{listen[1]}: cannot bind: {exc}") from exc
         self._sock.setblocking(False)
-        self.stamped = False
+        self.stamped = enable_arrival_stamps(self._sock)
         """The kernel stamps arrivals (Linux): :attr:`Poll.waited_s` is measured."""
-        if sys.platform.startswith("linux"):
-            try:
-                self._sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
-                self.stamped = True
-            except OSError:
-                pass
         self.superseded = 0
         """New feedback messages drained behind a newer one and not answered."""
         self.send_errors = 0
@@ -153,13 +174,9 @@ class EgmServer:
         while True:
             try:
                 if stamped:
-                    data, ancillary, _, addr = sock.recvmsg(MAX_DATAGRAM, _CMSG_SPACE)
-                    for level, kind, payload in ancillary:
-                        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS:
-                            sec, nsec = _TIMESPEC.unpack_from(payload)
-                            age = time.time() - (sec + nsec * 1e-9)
-                            if not age <= waited:
-                                waited = age
+                    data, addr, age = recv_stamped(sock)
+                    if age is not None and not age <= waited:
+                        waited = age
                 else:
                     data, addr = sock.recvfrom(MAX_DATAGRAM)
             except BlockingIOError:

@@ -64,8 +64,6 @@ import heapq
 import math
 import os
 import socket
-import struct
-import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -97,15 +95,10 @@ from latsim_egm.codec import (
 )
 from latsim_egm.misses import MissClassifier
 from latsim_egm.session import tm_ms
-from latsim_egm.transport import MAX_DATAGRAM, Address
+from latsim_egm.transport import MAX_DATAGRAM, Address, enable_arrival_stamps, recv_stamped
 
 LATE_SEND_S = 0.001
 """An EgmRobot sent more than this after its due time counts as a late send (s)."""
-
-# Linux's SO_TIMESTAMPNS / SCM_TIMESTAMPNS (not exported by the socket module): the kernel
-# stamps each datagram's arrival (CLOCK_REALTIME, struct timespec)
-_SO_TIMESTAMPNS = 35
-_TIMESPEC = struct.Struct("@qq")
 
 Interval = tuple[float, float]
 """``(start_s, duration_s)`` on the controller's run time (0 = the first sample)."""
@@ -253,13 +246,7 @@ class VirtualController:
         loopback = sensor[0] in ("127.0.0.1", "localhost")
         self._sock.bind(("127.0.0.1" if loopback else "0.0.0.0", 0))
         self._sock.setblocking(False)
-        self._stamped = False
-        if sys.platform.startswith("linux"):
-            try:
-                self._sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
-                self._stamped = True
-            except OSError:
-                pass  # arrival = read time
+        self._stamped = enable_arrival_stamps(self._sock)  # else arrival = read time
         self.stats = VirtualControllerStats(kernel_timestamps=self._stamped)
         self.misses = MissClassifier(sample_rate_s)
         """Every sent sample classified: answered, runner miss, controller miss."""
@@ -391,13 +378,10 @@ class VirtualController:
             data = self._sock.recv(MAX_DATAGRAM)
             self.misses.arrived(now)
             return data
-        data, ancillary, _, _ = self._sock.recvmsg(MAX_DATAGRAM, socket.CMSG_SPACE(16))
+        data, _, age = recv_stamped(self._sock)
         arrived = now
-        for level, kind, payload in ancillary:
-            if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(payload) >= 16:
-                sec, nsec = _TIMESPEC.unpack_from(payload)
-                age = max(0.0, time.time() - (sec + nsec * 1e-9))
-                arrived = self._clock.now() - age * getattr(self._clock, "scale", 1.0)
+        if age is not None:
+            arrived = self._clock.now() - max(0.0, age) * getattr(self._clock, "scale", 1.0)
         self.misses.arrived(arrived)
         return data
 
