@@ -52,7 +52,7 @@ from latsim.sim.path_policy import PathPolicy
 from latsim.sim.scenario import load
 
 from latsim_egm.codec import RobotWare
-from latsim_egm.inference import CHILD_NICE, WORKER_KINDS, WorkerKind
+from latsim_egm.inference import CHILD_NICE, CHILD_THREADS, WORKER_KINDS, WorkerKind
 from latsim_egm.runner import EgmRunner, RunnerConfig
 from latsim_egm.session import EgmSession
 from latsim_egm.transport import EgmServer
@@ -99,6 +99,7 @@ def bench(
     *,
     gc_between_cycles: bool = True,
     nice: int = CHILD_NICE,
+    threads: int = CHILD_THREADS,
     realtime_priority: int | None = None,
     controller_priority: int | None = None,
 ) -> tuple[str, float]:
@@ -123,6 +124,7 @@ def bench(
         inference_worker=worker,
         gc_between_cycles=gc_between_cycles,
         inference_nice=nice,
+        inference_threads=threads,
         realtime_priority=realtime_priority,
     )
     runner = EgmRunner(server, scenario, policy, config, clock)
@@ -253,6 +255,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         help=f"os.nice of the inference process (default {CHILD_NICE}, as `latsim-egm run`)",
     )
     parser.add_argument(
+        "--inference-threads",
+        type=int,
+        default=CHILD_THREADS,
+        help=f"BLAS / OpenMP threads of the inference process (default {CHILD_THREADS}, as "
+        "`latsim-egm run`)",
+    )
+    parser.add_argument(
         "--realtime-priority",
         type=int,
         default=None,
@@ -292,10 +301,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             "inferences |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
+        # the label only: the kind itself goes to the runner (a label passed as the kind was
+        # how session 5's figures ran on the thread worker while saying "process")
         worker = args.inference_worker
         collector = "automatic" if args.automatic_gc else "between cycles"
         if worker == "process":
-            worker += f", nice {args.inference_nice}"
+            worker += f", nice {args.inference_nice}, {args.inference_threads} BLAS thread(s)"
         if args.realtime_priority is not None:
             collector += f"; runner SCHED_FIFO {args.realtime_priority}"
         if args.controller_realtime_priority is not None:
@@ -309,9 +320,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 args.duration_s,
                 args.policy_work_ms,
                 args.scenario,
-                worker,
+                args.inference_worker,
                 gc_between_cycles=not args.automatic_gc,
                 nice=args.inference_nice,
+                threads=args.inference_threads,
                 realtime_priority=args.realtime_priority,
                 controller_priority=args.controller_realtime_priority,
             )

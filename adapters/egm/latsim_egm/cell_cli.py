@@ -130,6 +130,7 @@ def run(args: argparse.Namespace, policy_for: Any) -> int:
         limits=_limits(args, cell),
         inference_worker=args.inference_worker,
         inference_nice=args.inference_nice,
+        inference_threads=args.inference_threads,
         realtime_priority=args.realtime_priority,
     )
     clock = _clock(cell, args.time_scale)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from importlib import metadata
@@ -113,7 +114,7 @@ def _add_scenario(parser: argparse.ArgumentParser) -> None:
 def _add_run(commands: argparse._SubParsersAction[_Parser]) -> None:
     from latsim.execution import STRATEGIES
 
-    from latsim_egm.inference import CHILD_NICE, WORKER_KINDS
+    from latsim_egm.inference import CHILD_NICE, CHILD_THREADS, WORKER_KINDS
 
     run = commands.add_parser(
         "run",
@@ -157,6 +158,16 @@ def _add_run(commands: argparse._SubParsersAction[_Parser]) -> None:
         metavar="N",
         help=f"os.nice increment of the inference process, 0..19 (default {CHILD_NICE}: the "
         "reply path wins a contended core; 0 if other load slows inference too much)",
+    )
+    run.add_argument(
+        "--inference-threads",
+        type=int,
+        choices=range(1, (os.cpu_count() or 1) + 1),
+        default=CHILD_THREADS,
+        metavar="N",
+        help=f"BLAS / OpenMP threads of the inference process, 1..{os.cpu_count() or 1} "
+        f"(default {CHILD_THREADS}: a core stays free for the reply path; a policy spinning "
+        "on every core of a virtual machine makes the host steal the loop's vCPU)",
     )
     run.add_argument(
         "--realtime-priority",
@@ -516,6 +527,7 @@ def _run(args: argparse.Namespace) -> int:
         speed_feedforward=args.speed_feedforward,
         inference_worker=args.inference_worker,
         inference_nice=args.inference_nice,
+        inference_threads=args.inference_threads,
         realtime_priority=args.realtime_priority,
     )
     clock = WallClock()

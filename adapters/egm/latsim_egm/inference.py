@@ -40,6 +40,7 @@ from latsim.chunk import ActionChunk
 from latsim.clock import Clock
 from latsim.errors import LatsimError
 from latsim.policy import Observation, Policy
+from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]
 
 if TYPE_CHECKING:
     # not at run time: the inference process imports this module, and latsim.runtime
@@ -53,6 +54,14 @@ WORKER_KINDS: tuple[WorkerKind, ...] = ("process", "thread")
 CHILD_NICE = 10
 """How much the inference process lowers its priority (``os.nice``): on a loaded machine
 the scheduler then gives the EGM loop the core when both are runnable."""
+
+CHILD_THREADS = 1
+"""The inference process's cap on BLAS / OpenMP threads (threadpoolctl, for its whole life).
+A policy whose products spread over every core (OpenBLAS does for a 256 x 256 matmul, and
+its threads spin between calls) keeps all of them busy; on a virtual machine the host then
+takes a vCPU back for a whole host tick (measured here: the EGM loop, under ``SCHED_FIFO``,
+woke up to 4.7 ms late with two BLAS threads beside it, never with one). One thread leaves
+a core to the reply path, as the k-NN (single-threaded by design) would."""
 
 START_TIMEOUT_S = 120.0
 """Longest wait (wall s) for the child to import latsim and load the policy."""
@@ -252,6 +261,7 @@ class ProcessWorker:
         clock reads the same monotonic time in both processes).
     :param extra_latency_s: simulated latency added after the compute, before hand-over.
     :param nice: the child's ``os.nice`` increment.
+    :param threads: the child's BLAS / OpenMP thread cap (:data:`CHILD_THREADS`).
     :param start_method: ``spawn`` or ``forkserver``.
     """
 
@@ -264,6 +274,7 @@ class ProcessWorker:
         extra_latency_s: float = 0.0,
         *,
         nice: int = CHILD_NICE,
+        threads: int = CHILD_THREADS,
         start_method: Literal["spawn", "forkserver"] = "spawn",
     ) -> None:
         from latsim.runtime import InferenceResult
@@ -273,6 +284,7 @@ class ProcessWorker:
         self._clock = clock
         self._extra = extra_latency_s
         self._nice = nice
+        self._threads = threads
         self._context: Any = multiprocessing.get_context(start_method)
         self._conn: Connection | None = None
         self._process: Any = None
@@ -300,7 +312,7 @@ class ProcessWorker:
         parent, child = self._context.Pipe(duplex=True)
         process = self._context.Process(
             target=_child_main,
-            args=(child, self._clock, self._extra, self._nice),
+            args=(child, self._clock, self._extra, self._nice, self._threads),
             name="latsim-egm-inference",
             daemon=True,
         )
@@ -447,7 +459,7 @@ class _NoStop:
         return False
 
 
-def _child_main(conn: Connection, clock: Clock, extra_s: float, nice: int) -> None:
+def _child_main(conn: Connection, clock: Clock, extra_s: float, nice: int, threads: int) -> None:
     """The inference process: receive and load the policy, then observations in, chunks out."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if nice:
@@ -459,6 +471,9 @@ def _child_main(conn: Connection, clock: Clock, extra_s: float, nice: int) -> No
         source: PolicySource = pickle.loads(conn.recv_bytes())
         where = f"the policy {describe(source)}"
         policy = load_policy(source)
+        # after the load, when the policy's libraries are in; the cap stays for the
+        # process's life
+        threadpool_limits(limits=threads)
     except BaseException as exc:  # the runner raises it
         message = (
             str(exc)
@@ -503,16 +518,22 @@ def make_worker(
     extra_latency_s: float = 0.0,
     *,
     nice: int = CHILD_NICE,
+    threads: int = CHILD_THREADS,
 ) -> InferenceWorker:
-    """The worker for ``--inference-worker`` *kind* (*nice*: the process's, see
-    :class:`ProcessWorker`)."""
+    """The worker for ``--inference-worker`` *kind* (*nice*, *threads*: the process's, see
+    :class:`ProcessWorker`; a thread worker leaves the runner's process as it is)."""
     if kind == "process":
-        return ProcessWorker(source, clock, extra_latency_s, nice=nice)
-    return ThreadWorker(source, clock, extra_latency_s)
+        return ProcessWorker(source, clock, extra_latency_s, nice=nice, threads=threads)
+    if kind == "thread":
+        return ThreadWorker(source, clock, extra_latency_s)
+    raise LatsimError(
+        f"inference worker {kind!r} is not one of {', '.join(map(repr, WORKER_KINDS))}"
+    )
 
 
 __all__ = [
     "CHILD_NICE",
+    "CHILD_THREADS",
     "WORKER_KINDS",
     "InferenceFailed",
     "InferenceWorker",

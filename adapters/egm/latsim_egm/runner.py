@@ -64,6 +64,7 @@ from latsim_egm import __version__
 from latsim_egm.codec import MotorState
 from latsim_egm.inference import (
     CHILD_NICE,
+    CHILD_THREADS,
     InferenceFailed,
     InferenceWorker,
     PolicySource,
@@ -139,6 +140,8 @@ class RunnerConfig:
         ``thread`` (in this process; any policy object, no start-up cost).
     :param inference_nice: the inference process's ``os.nice`` increment (0: same priority
         as the EGM loop).
+    :param inference_threads: the inference process's BLAS / OpenMP thread cap
+        (:data:`~latsim_egm.inference.CHILD_THREADS`: one, so a core stays free for the loop).
     :param gc_between_cycles: keep Python's cyclic garbage collector off the reply path
         (:class:`GcBetweenCycles`).
     :param realtime_priority: run the EGM loop's thread under ``SCHED_FIFO`` at this
@@ -163,6 +166,7 @@ class RunnerConfig:
     speed_feedforward: bool = False
     inference_worker: WorkerKind = "process"
     inference_nice: int = CHILD_NICE
+    inference_threads: int = CHILD_THREADS
     gc_between_cycles: bool = True
     realtime_priority: int | None = None
 
@@ -268,6 +272,7 @@ class EgmRunner:
                 self._wall,
                 self.config.inference_latency_s,
                 nice=self.config.inference_nice,
+                threads=self.config.inference_threads,
             )
             self.worker_startup_s = worker.start()
             self._worker = worker
@@ -556,6 +561,7 @@ class EgmRunner:
             "inference_latency_ms": cfg.inference_latency_s * 1000.0,
             "speed_feedforward": cfg.speed_feedforward,
             "inference_worker": cfg.inference_worker,
+            "inference_threads": cfg.inference_threads,
             "worker_startup_s": self.worker_startup_s,
             "realtime_priority": cfg.realtime_priority,
             "warnings": list(self.warnings),

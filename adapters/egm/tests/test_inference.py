@@ -331,3 +331,69 @@ def test_the_garbage_collector_runs_between_cycles_and_is_restored(scenario: Sce
     # afterwards the collector is as it was
     assert gc.isenabled()
     assert gc.get_freeze_count() == 0
+
+
+class ReportsBlasThreads:
+    """Answers every observation with the BLAS thread counts threadpoolctl sees in its process
+    (the first action's first element: the largest)."""
+
+    obs_horizon = 1
+    pred_horizon = 2
+    dt = 0.1
+
+    def predict(self, history: Sequence[Observation]) -> ActionChunk:
+        from threadpoolctl import threadpool_info  # type: ignore[import-untyped]
+
+        counts = [int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"]
+        actions = np.zeros((2, 3))
+        actions[0, 0] = max(counts, default=-1)
+        return ActionChunk(history[-1].t_obs, self.dt, np.zeros(3), actions)
+
+
+def _blas_threads_in_the_child(threads: int) -> int:
+    from latsim.runtime import InferenceRequest
+
+    worker = ProcessWorker(ReportsBlasThreads(), WallClock(), threads=threads)
+    try:
+        worker.start()
+        observation = Observation(0.0, np.zeros(3), np.zeros(3))
+        worker.submit(InferenceRequest(observation, 0.0, {}))
+        deadline = time.monotonic() + 30.0
+        taken: list[object] = []
+        while not taken and time.monotonic() < deadline:
+            time.sleep(0.01)
+            taken = worker.take()  # type: ignore[assignment]
+        assert taken, "no answer from the inference process"
+        _, result = taken[0]  # type: ignore[misc]
+        return int(result.chunk.actions[0, 0])
+    finally:
+        worker.close()
+
+
+def test_the_inference_process_caps_its_blas_threads_so_a_core_stays_free() -> None:
+    # a policy whose BLAS spreads over every core keeps them all busy; on a VM the host then
+    # steals the EGM loop's vCPU for whole ticks (the bench's misses of session 5)
+    assert _blas_threads_in_the_child(1) == 1
+    if (os.cpu_count() or 1) >= 2:
+        assert _blas_threads_in_the_child(2) == 2
+
+
+def test_an_unknown_worker_kind_is_a_clear_error_not_a_thread_worker() -> None:
+    # the bench once passed its label "process, nice 10" as the kind and silently got a thread
+    from latsim_egm.inference import make_worker
+
+    with pytest.raises(LatsimError, match=r"'process, nice 10' is not one of 'process', 'thread'"):
+        make_worker("process, nice 10", Raising(), WallClock())  # type: ignore[arg-type]
+
+
+def test_the_thread_cap_flag_defaults_to_one_and_takes_1_to_the_cores() -> None:
+    from latsim_egm.cli import UsageError, build_parser
+
+    required = ["run", "--strategy", "lae", "--policy", "path", "--out", "t.parquet"]
+    parser = build_parser()
+    assert parser.parse_args([*required, "--listen", "x:1"]).inference_threads == 1
+    top = str(os.cpu_count() or 1)
+    assert parser.parse_args([*required, "--inference-threads", top]).inference_threads == int(top)
+    for bad in ("0", str(int(top) + 1)):
+        with pytest.raises(UsageError, match="--inference-threads"):
+            parser.parse_args([*required, "--inference-threads", bad])
