@@ -85,6 +85,9 @@ def child_compile(args: argparse.Namespace) -> dict[str, Any]:
         ("controller", "latsim.plant.controller"),
         ("contact", "latsim.plant.contact"),
         ("F/T", "latsim.plant.ft_sensor"),
+        ("camera", "latsim.plant.camera"),
+        # last of the plant's: the others are loaded by then, so this is the cycle kernel
+        ("cycle", "latsim.plant.plant"),
         ("HOG", "latsim.sensing.hog"),
     ):
         compile_kernels = getattr(importlib.import_module(module), "compile_kernels", None)
