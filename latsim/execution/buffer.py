@@ -141,23 +141,6 @@ class PointBuffer:
             return start, right
         return (mix9 if self._nine else mix)(start, delta, w), right
 
-    def sample_parts(self, t: float) -> tuple[list[float], list[float] | None, float]:
-        """:meth:`sample_values` at *t* before its multiply-add, for a caller that fuses it
-        into more arithmetic: ``(x, None, 0.0)`` when the sample is the list ``x`` itself,
-        ``(start, delta, w)`` when it is ``start + delta * w`` per coordinate (lists the
-        caller must not change)."""
-        times = self._times
-        if t >= times[-1]:
-            return self._row(-1), None, 0.0
-        right = bisect_right(times, t)
-        t0, span, start, delta, end = self._segments[right] or self._segment(right)
-        if not span > 0.0:  # t1 <= t0
-            return end, None, 0.0
-        w = (t - t0) / span
-        if w <= 0.0:
-            return start, None, 0.0
-        return start, delta, w
-
     def slope(self, t: float) -> FloatArray:
         """Time derivative of :meth:`sample` at *t* (per second): the slope of the segment
         that contains *t* (the later one at a point), zero at and after the last point."""

@@ -25,9 +25,13 @@ over:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from types import ModuleType
 from typing import final
 
-from latsim.chunk import ActionChunk
+import numpy as np
+
+from latsim.chunk import ActionChunk, FloatArray
 from latsim.errors import ConfigError
 from latsim.execution.base import ExecutorBase, Target, TargetProjection
 from latsim.execution.buffer import TIME_TOLERANCE, PointBuffer
@@ -66,6 +70,32 @@ def _fade(value: list[float], own: list[float], w: float) -> list[float]:
         v7 + (o7 - v7) * w,
         v8 + (o8 - v8) * w,
     ]
+
+
+def _compiled() -> ModuleType:
+    """:mod:`latsim.execution._blend_kernel`, imported and its kernel compiled (or loaded
+    from numba's on-disk cache) on first use: numba is a heavy import that a process with
+    no blend, e.g. the report's, does not need, and a driver's loop should not pay it."""
+    global _blend9
+    from latsim.execution import _blend_kernel
+
+    _blend9 = _blend_kernel.blend9
+    return _blend_kernel
+
+
+def _blend9_unloaded(*args: object) -> tuple[float, ...]:
+    raise AssertionError("the compiled blend runs only after _compiled() loaded it")
+
+
+_blend9: Callable[..., tuple[float, ...]] = _blend9_unloaded
+""":func:`latsim.execution._blend_kernel.blend9` once :func:`_compiled` has loaded it."""
+
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's on-disk cache) ``lae-blend``'s compiled blend now: a
+    parent calls it before forking workers, which then inherit it instead of each
+    compiling or loading it (an executor with a blend window does it when built)."""
+    _compiled()
 
 
 def chunk_buffer(chunk: ActionChunk) -> PointBuffer:
@@ -208,6 +238,13 @@ class BlendedLatencyAwareExecutor(TimeSampledExecutor):
         # plan is self._buffer, which took over at self._switch
         self._fading: list[tuple[PointBuffer, float]] = []
         self._switch = -math.inf
+        # the same plans for the compiled blend of 9-D targets: rows of a ring table, the
+        # oldest fading plan at row _first (modulo the row count), the newest at _newest
+        self._table: FloatArray | None = None
+        self._first = 0
+        self._newest = 0
+        if self.blend_window > 0.0:
+            _compiled()
 
     def _accept(self, chunk: ActionChunk, now: float) -> None:
         if self._buffer is not None and self.blend_window > 0.0:
@@ -215,6 +252,34 @@ class BlendedLatencyAwareExecutor(TimeSampledExecutor):
         self._buffer = chunk_buffer(chunk)
         self._switch = now
         self._start = 0
+        if self.blend_window > 0.0 and chunk.dim == 9:
+            self._store(chunk, now)
+
+    def _store(self, chunk: ActionChunk, now: float) -> None:
+        """Put the new plan in the compiled blend's table, after the plans fading out
+        (rows ``_first`` ... ``_newest``, a ring), growing the table when it is full."""
+        kernel = _compiled()
+        table = self._table
+        count = len(self._fading) + 1
+        width = kernel.row_width(len(chunk.targets))
+        if table is None or count > table.shape[0] or width > table.shape[1]:
+            rows = 4 if table is None else max(table.shape[0], 2 * count)
+            grown = np.zeros((rows, max(width, 0 if table is None else table.shape[1])))
+            if table is not None:  # the fading plans, oldest first from row 0
+                for i in range(count - 1):
+                    old = table[(self._first + i) % table.shape[0]]
+                    grown[i, : len(old)] = old
+            table = self._table = grown
+            self._first = 0
+        self._newest = (self._first + count - 1) % table.shape[0]
+        kernel.write_plan(
+            table[self._newest],
+            now,
+            chunk.t_obs,
+            chunk.intended_times(),
+            chunk.anchor,
+            chunk.targets,
+        )
 
     def _next(self, now: float) -> tuple[Target | None, CommandReason, float | None]:
         buffer = self._buffer
@@ -227,19 +292,23 @@ class BlendedLatencyAwareExecutor(TimeSampledExecutor):
         self._last_tau = tau
         if tau > buffer.last_time + TIME_TOLERANCE:
             self._fading.clear()
+            self._first = self._newest
             return None, CommandReason.STALE_BUFFER, None
         fading = self._fading
         if not fading:
             return buffer.sample_values(tau)[0], CommandReason.NEW, tau
-        value = self._blend_fused(now, tau, fading, buffer) if len(fading) <= 2 else None
-        if value is None:
+        window = self.blend_window
+        table = self._table
+        if table is not None:
+            value = list(_blend9(table, self._first, len(fading) + 1, now, tau, window))
+        else:
             value = self._blend(now, tau, [*fading, (buffer, self._switch)])
         # plans whose successor has fully taken over are gone for good
-        window = self.blend_window
         while fading:
             successor_switch = fading[1][1] if len(fading) > 1 else self._switch
             if now - successor_switch >= window:
                 fading.pop(0)
+                self._first += 1
             else:
                 break
         return value, CommandReason.NEW, tau
@@ -247,7 +316,8 @@ class BlendedLatencyAwareExecutor(TimeSampledExecutor):
     def _blend(self, now: float, tau: float, plans: list[tuple[PointBuffer, float]]) -> list[float]:
         """The nested blend at *tau*: the plan each switch faded out of, evaluated oldest
         first (in Python floats: the same bits as the array form ``value + (own - value) *
-        w``)."""
+        w``); the compiled blend (:func:`latsim.execution._blend_kernel.blend9`) is this,
+        operation for operation."""
         value: list[float] | None = None
         for index, (plan, switch) in enumerate(plans):
             own = plan.sample_values(tau)[0] if tau <= plan.last_time + TIME_TOLERANCE else None
@@ -260,119 +330,6 @@ class BlendedLatencyAwareExecutor(TimeSampledExecutor):
             value = own if w >= 1.0 else _fade(value, own, w)
         assert value is not None  # the newest plan covers tau
         return value
-
-    def _blend_fused(
-        self,
-        now: float,
-        tau: float,
-        fading: list[tuple[PointBuffer, float]],
-        buffer: PointBuffer,
-    ) -> list[float] | None:
-        """:meth:`_blend` of two or three 9-D plans in the common case (every plan covers
-        *tau* between two of its points, no weight has reached 1) as one unrolled
-        expression per coordinate, the same operations in the same order; ``None`` in
-        any other case."""
-        window = self.blend_window
-        x = (now - self._switch) / window  # min(max(x, 0.0), 1.0) by comparisons
-        w_new = 0.0 if x < 0.0 else x
-        if not w_new < 1.0:
-            return None
-        s2, d2, ws2 = buffer.sample_parts(tau)
-        if d2 is None or len(s2) != 9:
-            return None
-        plan, _ = fading[0]
-        if not tau <= plan.last_time + TIME_TOLERANCE:
-            return None
-        s0, d0, ws0 = plan.sample_parts(tau)
-        if d0 is None:
-            return None
-        if len(fading) == 1:
-            return _fade2_9(s0, d0, ws0, s2, d2, ws2, w_new)
-        plan, switch = fading[1]
-        x = (now - switch) / window
-        w_mid = 0.0 if x < 0.0 else x
-        if not (w_mid < 1.0 and tau <= plan.last_time + TIME_TOLERANCE):
-            return None
-        s1, d1, ws1 = plan.sample_parts(tau)
-        if d1 is None:
-            return None
-        return _fade3_9(s0, d0, ws0, s1, d1, ws1, w_mid, s2, d2, ws2, w_new)
-
-
-def _fade2_9(
-    s: list[float],
-    d: list[float],
-    ws: float,
-    s2: list[float],
-    d2: list[float],
-    ws2: float,
-    w: float,
-) -> list[float]:
-    """``_fade(mix(s, d, ws), mix(s2, d2, ws2), w)`` of nine coordinates, unrolled."""
-    a0, a1, a2, a3, a4, a5, a6, a7, a8 = s
-    b0, b1, b2, b3, b4, b5, b6, b7, b8 = d
-    c0, c1, c2, c3, c4, c5, c6, c7, c8 = s2
-    e0, e1, e2, e3, e4, e5, e6, e7, e8 = d2
-    v0, v1, v2 = a0 + b0 * ws, a1 + b1 * ws, a2 + b2 * ws
-    v3, v4, v5 = a3 + b3 * ws, a4 + b4 * ws, a5 + b5 * ws
-    v6, v7, v8 = a6 + b6 * ws, a7 + b7 * ws, a8 + b8 * ws
-    return [
-        v0 + ((c0 + e0 * ws2) - v0) * w,
-        v1 + ((c1 + e1 * ws2) - v1) * w,
-        v2 + ((c2 + e2 * ws2) - v2) * w,
-        v3 + ((c3 + e3 * ws2) - v3) * w,
-        v4 + ((c4 + e4 * ws2) - v4) * w,
-        v5 + ((c5 + e5 * ws2) - v5) * w,
-        v6 + ((c6 + e6 * ws2) - v6) * w,
-        v7 + ((c7 + e7 * ws2) - v7) * w,
-        v8 + ((c8 + e8 * ws2) - v8) * w,
-    ]
-
-
-def _fade3_9(
-    s: list[float],
-    d: list[float],
-    ws: float,
-    s1: list[float],
-    d1: list[float],
-    ws1: float,
-    w1: float,
-    s2: list[float],
-    d2: list[float],
-    ws2: float,
-    w2: float,
-) -> list[float]:
-    """``_fade(_fade(mix(s, d, ws), mix(s1, d1, ws1), w1), mix(s2, d2, ws2), w2)`` of nine
-    coordinates, unrolled."""
-    a0, a1, a2, a3, a4, a5, a6, a7, a8 = s
-    b0, b1, b2, b3, b4, b5, b6, b7, b8 = d
-    c0, c1, c2, c3, c4, c5, c6, c7, c8 = s1
-    e0, e1, e2, e3, e4, e5, e6, e7, e8 = d1
-    v0, v1, v2 = a0 + b0 * ws, a1 + b1 * ws, a2 + b2 * ws
-    v3, v4, v5 = a3 + b3 * ws, a4 + b4 * ws, a5 + b5 * ws
-    v6, v7, v8 = a6 + b6 * ws, a7 + b7 * ws, a8 + b8 * ws
-    v0 = v0 + ((c0 + e0 * ws1) - v0) * w1
-    v1 = v1 + ((c1 + e1 * ws1) - v1) * w1
-    v2 = v2 + ((c2 + e2 * ws1) - v2) * w1
-    v3 = v3 + ((c3 + e3 * ws1) - v3) * w1
-    v4 = v4 + ((c4 + e4 * ws1) - v4) * w1
-    v5 = v5 + ((c5 + e5 * ws1) - v5) * w1
-    v6 = v6 + ((c6 + e6 * ws1) - v6) * w1
-    v7 = v7 + ((c7 + e7 * ws1) - v7) * w1
-    v8 = v8 + ((c8 + e8 * ws1) - v8) * w1
-    a0, a1, a2, a3, a4, a5, a6, a7, a8 = s2
-    b0, b1, b2, b3, b4, b5, b6, b7, b8 = d2
-    return [
-        v0 + ((a0 + b0 * ws2) - v0) * w2,
-        v1 + ((a1 + b1 * ws2) - v1) * w2,
-        v2 + ((a2 + b2 * ws2) - v2) * w2,
-        v3 + ((a3 + b3 * ws2) - v3) * w2,
-        v4 + ((a4 + b4 * ws2) - v4) * w2,
-        v5 + ((a5 + b5 * ws2) - v5) * w2,
-        v6 + ((a6 + b6 * ws2) - v6) * w2,
-        v7 + ((a7 + b7 * ws2) - v7) * w2,
-        v8 + ((a8 + b8 * ws2) - v8) * w2,
-    ]
 
 
 @register_strategy(
@@ -424,5 +381,6 @@ __all__ = [
     "TimeSampledExecutor",
     "check_latency",
     "chunk_buffer",
+    "compile_kernels",
     "covers",
 ]

@@ -60,6 +60,7 @@ from latsim.data import (
 )
 from latsim.errors import ConfigError, DataError, Interrupted
 from latsim.execution import STRATEGIES
+from latsim.execution.switching import compile_kernels as compile_execution_kernels
 from latsim.fitting import fit_knn_policy
 from latsim.metrics import NUMBER_COLUMNS, SUMMARY_COLUMNS, metrics_from_trace, metrics_row
 from latsim.metrics import preload as preload_metrics
@@ -669,6 +670,7 @@ def run_sweep(
     preload_metrics()
     compile_plant_kernels()
     compile_hog_kernels()
+    compile_execution_kernels()
     try:
         demo_keys = {spec: run_provenance(scenario, spec, None)[RUN_KEY] for spec in demos}
         processed: dict[str, ProcessedDemos] = {}
