@@ -220,6 +220,10 @@ class BlendedLatencyAwareExecutor(TimeSampledExecutor):
     point at or after ``tau`` the new one is used alone; where the new one has none the
     executor holds, as LAE does. ``blend_window = 0`` is LAE.
 
+    The blend of 9-D plans (every rollout's) is compiled
+    (:func:`latsim.execution._blend_kernel.blend9`, loaded when the executor is built);
+    :meth:`_blend` is the same arithmetic in Python floats, used for other dimensions.
+
     :param blend_window: cross-fade duration (s), >= 0.
     """
 
