@@ -9,7 +9,8 @@ end and start cases), each fade is ``value + (own - value) * w`` with the weight
 comparisons as Python's ``min(max(x, 0.0), 1.0)`` does, in the same order, no ``fastmath``
 (numba then neither reassociates nor contracts into fused multiply-adds), so every command
 is bit-identical to the Python floats (tests/execution/test_blend_kernel.py runs both). The
-call costs about a microsecond where the Python blend of three plans costs five.
+call (with the list of its result) costs about 0.7 us where the Python blend of three plans
+costs 5.4 us.
 
 A plan is one row of the table (see :func:`write_plan`); the plans in use, oldest first,
 are rows ``first, first + 1, ...`` modulo the table's row count (a ring: dropping the oldest
