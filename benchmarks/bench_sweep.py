@@ -89,6 +89,7 @@ def child_compile(args: argparse.Namespace) -> dict[str, Any]:
         # last of the plant's: the others are loaded by then, so this is the cycle kernel
         ("cycle", "latsim.plant.plant"),
         ("HOG", "latsim.sensing.hog"),
+        ("lae-blend", "latsim.execution.switching"),
     ):
         compile_kernels = getattr(importlib.import_module(module), "compile_kernels", None)
         t1 = time.perf_counter()

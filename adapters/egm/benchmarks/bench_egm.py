@@ -251,12 +251,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--inference-nice",
         type=int,
+        choices=range(20),
+        metavar="N",
         default=CHILD_NICE,
         help=f"os.nice of the inference process (default {CHILD_NICE}, as `latsim-egm run`)",
     )
     parser.add_argument(
         "--inference-threads",
         type=int,
+        choices=range(1, (os.cpu_count() or 1) + 1),
+        metavar="N",
         default=CHILD_THREADS,
         help=f"BLAS / OpenMP threads of the inference process (default {CHILD_THREADS}, as "
         "`latsim-egm run`)",
@@ -264,6 +268,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--realtime-priority",
         type=int,
+        choices=range(1, 100),
+        metavar="N",
         default=None,
         help="run the runner's EGM loop under SCHED_FIFO at this priority (default: normal "
         "scheduling, as `latsim-egm run`)",
@@ -271,6 +277,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--controller-realtime-priority",
         type=int,
+        choices=range(1, 100),
+        metavar="N",
         default=None,
         help="run the virtual controller under SCHED_FIFO at this priority, closer to an "
         "IRC5's hardware clock (default: normal scheduling)",
