@@ -368,3 +368,164 @@ def test_the_plants_entry_point_is_the_dispatchers_compiled_cycle() -> None:
     for a, b in zip((C, P, W, N, table, KT, KP), saved, strict=True):
         a[...] = b
     assert plant._run(*args[:15], tick, S) == via_dispatcher
+
+
+def _state(plant: Plant) -> tuple[object, ...]:
+    """Everything a lazy advance must leave as the per-cycle path does: the controller's
+    bookkeeping (cycle, latch, delay line, fault) and motion state, the contact's view and
+    the F/T sensor's knots and samples, the stop."""
+    ctl, contact, ft = plant.controller, plant.contact, plant.ft
+    return (
+        ctl.cycle,
+        ctl._latched,
+        ctl._active,
+        list(ctl._delay_line),
+        ctl.fault,
+        ctl.fault_cycle,
+        ctl.halted,
+        ctl._C.tolist(),
+        contact._last_knot,
+        contact._view_tick,
+        contact.loads(),
+        contact.stud_position,
+        plant.readout,
+        ft._last_t,
+        ft._last_tick,
+        ft._processed_tick,
+        list(ft._knot_t),
+        list(ft._knot_w),
+        list(ft._samples),
+        plant.stop,
+    )
+
+
+_BATCH_CASES = {
+    "no-stop": PARAMS,
+    "opr-stop": FORMER,
+    "ft-stop": replace(FORMER, safety=ProtectiveStopParams(ft_overload_fraction=0.5)),
+    "opr-stop-early": replace(PAPER, safety=ProtectiveStopParams(opr_trip_fraction=0.3)),
+    "fault-flag": replace(PARAMS, controller=replace(PARAMS.controller, fault_jump_m=0.04)),
+    "fault-halt": replace(
+        PARAMS,
+        controller=replace(PARAMS.controller, fault_jump_m=0.04, halt_on_fault=True),
+    ),
+    "no-delay": replace(PAPER, controller=replace(PAPER.controller, pipeline_delay_s=0.0)),
+}
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    case=st.sampled_from(sorted(_BATCH_CASES)),
+    chunks=st.lists(st.integers(1, 7), min_size=40, max_size=40),
+    jumps=st.sets(st.integers(0, 499), max_size=4),
+    drift=st.booleans(),
+)
+def test_advancing_several_cycles_in_one_call_is_the_per_cycle_path(
+    case: str, chunks: list[int], jumps: set[int], drift: bool
+) -> None:
+    # the plant runs up to three cycles (an EGM sample) in one compiled call when it can; a
+    # plant stepped one cycle at a time takes the per-cycle path. Advances of random
+    # lengths, setpoint jumps (faults), drift steps (retimes) and every kind of stop must
+    # leave both in the same state after every advance, bit for bit
+    from latsim.plant import ControllerStep
+
+    params = _BATCH_CASES[case]
+    if drift:
+        steps = (
+            ControllerStep(at_s=0.9, pipeline_delay_s=0.032),
+            ControllerStep(at_s=1.7, kp_per_s=9.0),
+        )
+        params = replace(params, controller_drift=steps)
+    stepped, lazy = make_plant(params), make_plant(params)
+    cycle = 0
+    for k in range(500):
+        target = setpoint(k) if k not in jumps else [0.0, 0.0, 0.3]
+        for plant in (stepped, lazy):
+            plant.set_setpoint(target)
+        cycle += chunks[k % len(chunks)]
+        while stepped.controller.cycle < cycle and stepped.stop is None:
+            stepped.step_cycle()
+        lazy.advance_to_tick(cycle * lazy.cycle_ticks)
+        assert _state(lazy) == _state(stepped)
+        if lazy.stop is not None:
+            break
+
+
+@pytest.mark.parametrize("case", sorted(_BATCH_CASES))
+def test_advancing_sample_by_sample_is_the_per_cycle_path_up_to_each_stop(case: str) -> None:
+    # the cell's advances (one EGM sample, three cycles, at a time) against one cycle at a
+    # time, through every stop the cases have (cause asserted: each stop kind is covered)
+    params = _BATCH_CASES[case]
+    stepped, lazy = make_plant(params), make_plant(params)
+    for k in range(1000):
+        target = setpoint(k) if k != 250 else [0.0, 0.0, 0.3]
+        for plant in (stepped, lazy):
+            plant.set_setpoint(target)
+        for _ in range(3):
+            stepped.step_cycle()
+        lazy.advance_to_tick((k + 1) * lazy.sample_ticks)
+        assert _state(lazy) == _state(stepped)
+    causes = {
+        "opr-stop": "opr-z",
+        "ft-stop": "ft-ty",
+        "opr-stop-early": "opr-z",
+        "no-delay": "ft-ty",
+    }
+    assert (lazy.stop and lazy.stop.cause) == causes.get(case)
+    assert lazy.controller.fault is case.startswith("fault")
+
+
+def test_the_batch_kernel_is_the_per_cycle_kernel_on_random_inputs() -> None:
+    # _cycle_kernel.cycles against cycle called in turn on copies of the same state, with
+    # random references (some far off: the speed clamp; a NaN: a cycle not finished) and
+    # random batch lengths: the same cycles run, outputs, loads and state arrays
+    rng = np.random.default_rng(7)
+    plant = make_plant(PAPER)
+    plant.set_setpoint(setpoint(100))
+    plant.advance_to_tick(300 * plant.cycle_ticks)  # in contact
+    C, at = plant.controller.motion_state
+    P, W, N, table, KT, KP = plant.contact.kernel_state
+    S = plant._kernel_constants
+    stopped = 0
+    for trial in range(60):
+        n = int(rng.integers(1, 4))
+        refs = []
+        for _ in range(3):
+            r = tuple(float(v) for v in C[at : at + 3] + rng.normal(0.0, 0.02, 3))
+            refs.append((r, (0.0, 0.0, 0.0)))
+        tick = plant.tick + trial * 3 * plant.cycle_ticks
+        state = [a.copy() for a in (C, P, W, N, table, KT, KP)]
+        if trial % 10 == 9:  # a broken motion state: the cycle is not finished
+            state[0][at + 1] = np.nan
+        k, out, loads = _cycle_kernel.cycles(
+            *state[:1], tuple(refs), n, at, *state[1:], tick, plant.cycle_ticks, S
+        )
+        oracle = [a.copy() for a in (C, P, W, N, table, KT, KP)]
+        if trial % 10 == 9:
+            oracle[0][at + 1] = np.nan
+        expected_loads: list[float] = []
+        for i in range(n):
+            (r0, r1, r2), (f0, f1, f2) = refs[i]
+            o = _cycle_kernel.cycle(
+                oracle[0], True, r0, r1, r2, f0, f1, f2, at, *oracle[1:],
+                tick + (i + 1) * plant.cycle_ticks, S,
+            )  # fmt: skip
+            expected_loads += o[16:22]
+            if o[0] != _cycle_kernel.OK or o[22] != _cycle_kernel.LOAD_OK:
+                stopped += 1
+                break
+        assert k == i + 1
+        np.testing.assert_array_equal(out, o)  # NaN where NaN
+        assert list(loads[: 6 * k]) == expected_loads
+        for a, b in zip(state, oracle, strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert stopped >= 6  # the NaN trials (and any load check) stopped early
+
+
+def test_a_controller_position_that_is_not_finite_is_refused_in_a_batch_too() -> None:
+    plant = make_plant()
+    plant.advance_to_tick(3 * plant.cycle_ticks)
+    C, at = plant.controller.motion_state
+    C[at] = np.inf
+    with pytest.raises(ConfigError, match="three finite floats"):
+        plant.advance_to_tick(6 * plant.cycle_ticks)
