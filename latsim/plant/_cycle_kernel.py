@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
 from numba import njit, typeof
 
 from latsim.plant._contact_kernel import OK, step
@@ -158,62 +157,6 @@ def cycle(
     )  # fmt: skip
 
 
-BATCH = 3
-"""Controller cycles one :func:`cycles` call covers at most: one EGM sample of the paper's
-cell (the plant advances a sample at a time, mostly)."""
-
-
-@njit(cache=True)
-def cycles(
-    C: Any,
-    refs: Any,
-    n: int,
-    at: int,
-    P: Any,
-    W: Any,
-    N: Any,
-    table: Any,
-    KT: Any,
-    KP: Any,
-    tick: int,
-    cycle_ticks: int,
-    S: Any,
-) -> tuple[Any, ...]:  # pragma: no cover - compiled
-    """Up to :data:`BATCH` controller cycles in one call: :func:`cycle` with ``move`` true
-    and the references ``refs[i] = ((r0, r1, r2), (f0, f1, f2))`` for the *n* cycles
-    ending at ``tick + cycle_ticks``, ``tick + 2 cycle_ticks``, ..., in turn, stopping after
-    the first cycle that is not *fast* (a status other than OK or a flag other than
-    ``LOAD_OK``: the caller finishes that one as it finishes any such cycle).
-
-    Returns ``(k, out, loads)``: the cycles run (the last may be the one not fast), the
-    last one's :func:`cycle` output and the F/T loads of the first ``BATCH`` cycles (6
-    each, zeros for a cycle not run; only the fast ones' are meant)."""
-    L = np.zeros(6 * BATCH)
-    k = 0
-    out = (
-        OK, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-        0.0, 0.0, 0.0, 0.0, 0.0, 0.0, LOAD_OK,
-    )  # fmt: skip
-    while k < n:
-        (r0, r1, r2), (f0, f1, f2) = refs[k]
-        out = cycle(
-            C, True, r0, r1, r2, f0, f1, f2, at, P, W, N, table, KT, KP,
-            tick + (k + 1) * cycle_ticks, S,
-        )  # fmt: skip
-        j = 6 * k
-        L[j] = out[16]
-        L[j + 1] = out[17]
-        L[j + 2] = out[18]
-        L[j + 3] = out[19]
-        L[j + 4] = out[20]
-        L[j + 5] = out[21]
-        k += 1
-        if out[0] != OK or out[22] != LOAD_OK:
-            break
-    return k, out, (L[0], L[1], L[2], L[3], L[4], L[5], L[6], L[7], L[8], L[9], L[10],
-                    L[11], L[12], L[13], L[14], L[15], L[16], L[17])  # fmt: skip
-
-
 _ENTRIES: dict[tuple[Any, ...], Any] = {}
 
 
@@ -224,19 +167,8 @@ def entry_point(*args: Any) -> Any:
     4 ms cycle's 7). The caller must pass arguments of exactly these types on every call
     (the plant's arrays keep their dtypes and layout when they grow; its scalars are bools,
     ints and floats); the entry point converts scalars and does not check arrays."""
-    return _entry(cycle, args)
-
-
-def batch_entry_point(*args: Any) -> Any:
-    """:func:`cycles`' compiled entry point for arguments of the types of *args*, as
-    :func:`entry_point` (the references a tuple of :data:`BATCH` pairs of float triples)."""
-    return _entry(cycles, args)
-
-
-def _entry(kernel: Any, args: tuple[Any, ...]) -> Any:
     sig = tuple(typeof(a) for a in args)  # type: ignore[no-untyped-call]
-    key = (kernel.py_func.__name__, sig)
-    entry = _ENTRIES.get(key)
+    entry = _ENTRIES.get(sig)
     if entry is None:
-        entry = _ENTRIES[key] = kernel.compile(sig)
+        entry = _ENTRIES[sig] = cycle.compile(sig)
     return entry

@@ -491,43 +491,6 @@ class EgmControllerModel:
         self._active = active
         return active[0], active[1]
 
-    def plan_cycles(self, n: int) -> tuple[list[_Setpoint], list[_Setpoint]] | None:
-        """What :meth:`begin_cycle` would do over the next *n* cycles, without doing it:
-        per cycle the setpoint its motion runs with (``active``) and the one latched after
-        it, for :meth:`commit_cycles`; ``None`` if a cycle among them would not move (the
-        robot halted) or a sample's latch would flag a fault (the caller then begins those
-        cycles one by one). Nothing changes until :meth:`commit_cycles`."""
-        if self._halted:
-            return None
-        cycle, cps, delay = self._cycle, self._cps, self._delay
-        latched, pending, line = self._latched, self._pending, self._delay_line
-        actives: list[_Setpoint] = []
-        latches: list[_Setpoint] = []
-        for j in range(n):
-            if (cycle + j) % cps == 0 and pending is not latched:
-                limit = self._params.fault_jump_m
-                if limit is not None and math.dist(pending[0], latched[0]) > limit:
-                    return None
-                latched = pending
-            latches.append(latched)
-            # the delay line's output: its old entries first, then what is latched from now
-            actives.append((line[j] if j < delay else latches[j - delay]) if delay else latched)
-        return actives, latches
-
-    def commit_cycles(self, plan: tuple[list[_Setpoint], list[_Setpoint]], k: int) -> None:
-        """Do the bookkeeping of the first *k* >= 1 cycles of *plan* (:meth:`plan_cycles`,
-        made at the current cycle with the current pending setpoint): what *k* calls of
-        :meth:`begin_cycle` would have done."""
-        actives, latches = plan
-        self._cycle += k
-        if self._delay:
-            line = self._delay_line
-            line.extend(latches[:k])
-            for _ in range(k):
-                line.popleft()
-        self._latched = latches[k - 1]
-        self._active = actives[k - 1]
-
     @property
     def motion_state(self) -> tuple[npt.NDArray[np.float64], int]:
         """The compiled motion's state array and the index of the TCP position in it (what

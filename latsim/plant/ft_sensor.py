@@ -488,23 +488,6 @@ class FTSensorModel:
         elif tick - self._processed_tick >= self._pending_ticks:
             self._process_until(tick)
 
-    def add_loads_trusted(self, times: Sequence[float], loads: Sequence[float]) -> None:
-        """:meth:`add_load_trusted` for the loads of several controller cycles at once:
-        *times* increasing, *loads* their ``6 * len(times)`` values in turn. The same state
-        as one call per load: when no load is due to process pending output periods (and
-        the sensor has started), the knots are appended in one go, else one by one."""
-        last_t = times[-1]
-        tick = math.floor(last_t * self._fs + _TICK_TOLERANCE)
-        # ticks increase, so no load is due to process if the last one is not
-        if self._knot_t and tick - self._processed_tick < self._pending_ticks:
-            self._last_t = last_t
-            self._last_tick = tick
-            self._knot_t.extend(times)
-            self._knot_w.extend(loads)
-            return
-        for i, t in enumerate(times):
-            self.add_load_trusted(t, loads[6 * i : 6 * i + 6])
-
     @property
     def payload(self) -> tuple[float, float, float, float, float]:
         """``(mass, gravity, com x, y, z)``: the constants of :meth:`true_load` (kg, m/s^2,

@@ -195,9 +195,6 @@ class Plant:
         """The per-cycle compiled call's constants (layout ``_cycle_kernel.S_*``)."""
         self._run: Callable[..., tuple[Any, ...]] | None = None
         """The per-cycle compiled call's entry point (on the first advance)."""
-        self._batch: Callable[..., tuple[Any, ...]] | None = None
-        """The compiled call of up to ``_cycle_kernel.BATCH`` cycles' entry point (on the
-        first advance)."""
         assert self._kernel_constants.shape == (_cycle_kernel.S_SIZE,)
         self.stop: ProtectiveStop | None = None
         """The protective stop, once it tripped: the plant stands still from then on (the
@@ -269,62 +266,27 @@ class Plant:
             run = self._run = _cycle_kernel.entry_point(
                 C, True, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, at, P, W, N, table, KT, KP, 0, S
             )
-        batch = self._batch
-        if batch is None:
-            zero = (0.0, 0.0, 0.0)
-            batch = self._batch = _cycle_kernel.batch_entry_point(
-                C, ((zero, zero),) * _BATCH, 0, at, P, W, N, table, KT, KP, 0, cycle_ticks, S
-            )
-        plan_cycles, commit_cycles = ctl.plan_cycles, ctl.commit_cycles
-        add_loads = ft.add_loads_trusted
         load_ok = _cycle_kernel.LOAD_OK
         while cycle < target_cycle:
             if cycle >= self._next_retime:
                 self._retime()
-            n = min(target_cycle - cycle, _BATCH, self._next_retime - cycle)
-            plan = plan_cycles(n) if n > 1 else None
-            if plan is not None:
-                # the cycles of one EGM sample in one compiled call, the controller's
-                # bookkeeping done for as many as it ran
-                a0, a1, *more = plan[0]  # n is 2 or 3 (_BATCH): the third repeats the second
-                a2 = more[0] if more else a1
-                refs = ((a0[0], a0[1]), (a1[0], a1[1]), (a2[0], a2[1]))
-                k, out, loads = batch(
-                    C, refs, n, at, P, W, N, table, KT, KP, cycle * cycle_ticks, cycle_ticks, S
+            active = begin()
+            cycle += 1
+            tick = cycle * cycle_ticks
+            # the controller's motion, the contact step, the F/T load and the protective
+            # stop's comparisons in one compiled call
+            if active is None:  # halted: no motion, the contact still runs
+                out = run(
+                    C, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, at, P, W, N, table, KT, KP, tick, S
                 )
-                commit_cycles(plan, k)
-                first = cycle
-                cycle += k
-                tick = cycle * cycle_ticks
-                fast = out[0] == _OK and out[22] == load_ok
-                done = k if fast else k - 1
-                if done:
-                    add_loads(
-                        [time_of(c) for c in range(first + 1, first + done + 1)], loads[: 6 * done]
-                    )
-                if fast:
-                    commit_out(tick, out)
-                    continue
-                if done:  # the fast cycles' last knot, as the per-cycle path leaves it
-                    commit_out(tick - cycle_ticks, out)
             else:
-                active = begin()
-                cycle += 1
-                tick = cycle * cycle_ticks
-                # the controller's motion, the contact step, the F/T load and the protective
-                # stop's comparisons in one compiled call
-                if active is None:  # halted: no motion, the contact still runs
-                    out = run(
-                        C, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, at, P, W, N, table, KT, KP, tick, S
-                    )
-                else:
-                    (r0, r1, r2), (f0, f1, f2) = active
-                    out = run(C, True, r0, r1, r2, f0, f1, f2, at, P, W, N, table, KT, KP, tick, S)
-                if out[0] == _OK and out[22] == load_ok:
+                (r0, r1, r2), (f0, f1, f2) = active
+                out = run(C, True, r0, r1, r2, f0, f1, f2, at, P, W, N, table, KT, KP, tick, S)
+            if out[0] == _OK:
+                if out[22] == load_ok:
                     commit_out(tick, out)
                     add_load(time_of(cycle), out[16:22])
                     continue
-            if out[0] == _OK:
                 (force, moment, inertial), stud = commit(tick, out)
             elif out[0] == _cycle_kernel.NOT_FINITE:
                 # nothing appended: the checked path raises (or accepts an overflow)
@@ -470,8 +432,6 @@ def compile_kernels() -> None:
 
 
 _OK = _contact_kernel.OK
-_BATCH = _cycle_kernel.BATCH
-assert _BATCH == 3, "Plant.advance_to_tick hands the batch kernel three references"
 
 _NEVER = 1 << 62
 """A cycle index no run reaches: no drift step pending."""

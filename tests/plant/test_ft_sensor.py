@@ -444,35 +444,3 @@ def test_reads_return_slices_of_the_full_stream_and_change_nothing(
             ]
         else:
             assert got == [s for s, k in zip(full, ticks, strict=True) if k <= tick_of(t)][-1]
-
-
-@given(
-    groups=st.lists(st.integers(1, 3), min_size=1, max_size=400),
-    seed=st.integers(0, 2**16),
-)
-def test_adding_several_cycles_loads_at_once_is_adding_them_one_by_one(
-    groups: list[int], seed: int
-) -> None:
-    # the plant hands the F/T model the loads of an EGM sample's cycles in one call; the
-    # knots, the processing of pending periods (every MAX_PENDING_PERIODS) and every
-    # sample must be those of one call per load
-    params = FTSensorParams(payload_mass_kg=1.0, payload_com_m=(0.0, 0.0, 0.05))
-    one, batched = (FTSensorModel(params, np.random.default_rng(seed)) for _ in range(2))
-    rng = np.random.default_rng(seed + 1)
-    cycle = 0
-    for size in groups:
-        times = [(cycle + i + 1) * 0.004 for i in range(size)]
-        loads = [float(v) for v in rng.normal(0.0, 5.0, 6 * size)]
-        cycle += size
-        for i, t in enumerate(times):
-            one.add_load_trusted(t, loads[6 * i : 6 * i + 6])
-        batched.add_loads_trusted(times, loads)
-        assert batched._knot_t == one._knot_t
-        assert batched._knot_w == one._knot_w
-        assert (batched._last_t, batched._last_tick, batched._processed_tick) == (
-            one._last_t,
-            one._last_tick,
-            one._processed_tick,
-        )
-        assert batched._samples == one._samples
-    assert batched.samples_after(-math.inf) == one.samples_after(-math.inf)
