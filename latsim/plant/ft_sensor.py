@@ -42,8 +42,9 @@ period is one weighted sum (see ``FTSensorModel._weights``), kept as numpy's ``m
 from __future__ import annotations
 
 import math
+from array import array
 from bisect import bisect_right
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Final
 
@@ -219,6 +220,13 @@ class FTSample:
         return np.array(self.wrench, dtype=np.float64)
 
 
+_new_sample = object.__new__
+_set_t: Callable[[FTSample, float], None] = vars(FTSample)["t_capture"].__set__
+_set_wrench: Callable[[FTSample, Vector6], None] = vars(FTSample)["wrench"].__set__
+_set_saturated: Callable[[FTSample, bool], None] = vars(FTSample)["saturated"].__set__
+"""The slots of :class:`FTSample`, for building many without its ``__init__``."""
+
+
 Floats = Sequence[float] | FloatArray
 """A short vector given as a sequence of floats or a float array."""
 
@@ -326,9 +334,11 @@ class FTSensorModel:
         self._com = params.payload_com_m
         self._drift = np.zeros(6)
         self._y: Vector6 = (0.0,) * 6
-        self._knot_t: list[float] = []
+        # Flat arrays of doubles, not lists: the compiled conditioning reads them as numpy
+        # arrays without a copy (np.frombuffer), where a list would be converted per call.
+        self._knot_t = array("d")
         # The loads of the knots, six floats per knot one after the other.
-        self._knot_w: list[float] = []
+        self._knot_w = array("d")
         self._last_t = -math.inf
         self._last_tick = 0
         self._processed_tick = 0
@@ -598,8 +608,8 @@ class FTSensorModel:
         fs = self._fs
         raw = self._raw[: periods * m]
         clipped = _ft_kernel.condition(
-            np.array(self._knot_t),
-            np.array(self._knot_w),
+            np.frombuffer(self._knot_t),
+            np.frombuffer(self._knot_w),
             start,
             periods,
             m,
@@ -629,7 +639,13 @@ class FTSensorModel:
             y0, y1, y2 = a * y0 + c0, a * y1 + c1, a * y2 + c2
             y3, y4, y5 = a * y3 + c3, a * y4 + c4, a * y5 + c5
             tick += m
-            samples.append(FTSample(tick / fs, (y0, y1, y2, y3, y4, y5), flag))
+            # FTSample(tick / fs, (y0, ..., y5), flag) without the frozen dataclass's
+            # __init__ (three object.__setattr__ calls): its slots set directly
+            sample = _new_sample(FTSample)
+            _set_t(sample, tick / fs)
+            _set_wrench(sample, (y0, y1, y2, y3, y4, y5))
+            _set_saturated(sample, flag)
+            samples.append(sample)
         self._y = (y0, y1, y2, y3, y4, y5)
         self._processed_tick = tick
         # Keep the last knot at or before the end: later ticks interpolate from it.

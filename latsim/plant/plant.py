@@ -195,6 +195,8 @@ class Plant:
         """The per-cycle compiled call's constants (layout ``_cycle_kernel.S_*``)."""
         self._run: Callable[..., tuple[Any, ...]] | None = None
         """The per-cycle compiled call's entry point (on the first advance)."""
+        self._hot: tuple[Any, ...] | None = None
+        """What every advance reads (:meth:`_hot_path`, on the first advance)."""
         assert self._kernel_constants.shape == (_cycle_kernel.S_SIZE,)
         self.stop: ProtectiveStop | None = None
         """The protective stop, once it tripped: the plant stands still from then on (the
@@ -246,27 +248,17 @@ class Plant:
     def advance_to_tick(self, tick: int) -> None:
         """Advance controller, contact and F/T sensor through every cycle ending by *tick*,
         or up to the cycle a protective stop trips at (the plant then stands still)."""
-        ctl, contact, ft = self.controller, self.contact, self.ft
+        ctl = self.controller
         target_cycle = tick // self.cycle_ticks
         cycle = ctl.cycle
         if cycle >= target_cycle or self.stop is not None:
             return
-        mass = self._distal_mass
-        safety = self.safety
-        check = safety.enabled
-        cycle_ticks = self.cycle_ticks
-        begin, time_of = ctl.begin_cycle, ctl.time_of_cycle
-        add_load, update = ft.add_load_trusted, ft.update_trusted
-        commit, commit_out = contact.commit_step, contact.commit_out
-        C, at = ctl.motion_state
-        P, W, N, table, KT, KP = contact.kernel_state
-        S = self._kernel_constants
-        run = self._run
-        if run is None:
-            run = self._run = _cycle_kernel.entry_point(
-                C, True, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, at, P, W, N, table, KT, KP, 0, S
-            )
-        load_ok = _cycle_kernel.LOAD_OK
+        hot = self._hot
+        if hot is None:
+            hot = self._hot = self._hot_path()
+        begin, time_of, add_load, commit_out, run, C, at, S, cycle_ticks = hot
+        P, W, N, table, KT, KP = self.contact.kernel_state
+        fast = None  # the last cycle's output while every cycle is fast (not yet committed)
         while cycle < target_cycle:
             if cycle >= self._next_retime:
                 self._retime()
@@ -282,36 +274,77 @@ class Plant:
             else:
                 (r0, r1, r2), (f0, f1, f2) = active
                 out = run(C, True, r0, r1, r2, f0, f1, f2, at, P, W, N, table, KT, KP, tick, S)
-            if out[0] == _OK:
-                if out[22] == load_ok:
-                    commit_out(tick, out)
-                    add_load(time_of(cycle), out[16:22])
-                    continue
-                (force, moment, inertial), stud = commit(tick, out)
-            elif out[0] == _cycle_kernel.NOT_FINITE:
-                # nothing appended: the checked path raises (or accepts an overflow)
-                (force, moment, inertial), stud = contact.advance_knot_tick(tick, out[13:16])
-                P, W, N, table, KT, KP = contact.kernel_state
-            else:
-                position = out[13:16]
-                out = contact.resume_step(tick, position, out)
-                (force, moment, inertial), stud = commit(tick, out)
-                out = (*out, *position)
-                P, W, N, table, KT, KP = contact.kernel_state  # the knot arrays may grow
-            # the checked path (a cycle the compiled call did not finish, a possible stop)
-            t = time_of(cycle)
-            # task frame -> sensor (tool) frame: R^T v with R = diag(1, -1, -1)
-            wrench = (force[0], -force[1], -force[2], moment[0], -moment[1], -moment[2])
-            accel = (inertial[0] / mass, inertial[1] / mass, inertial[2] / mass)
-            load = update(t, wrench, _TOOL_ROWS, accel)
-            if check:
-                fx, fy, fz = out[13:16]
-                sx, sy, sz = stud
-                stop = safety.check(t, (sx - fx, sy - fy, sz - fz), load)
-                if stop is not None:
-                    self.stop = stop
-                    break
+            if out[0] == _OK and out[22] == _LOAD_OK:
+                # the contact's view is committed once, at the last of these cycles (or
+                # before a cycle that needs it): nothing reads it in between
+                fast = out
+                add_load(time_of(cycle), out[16:22])
+                continue
+            if fast is not None:
+                commit_out(tick - cycle_ticks, fast)
+                fast = None
+            if self._checked_cycle(cycle, tick, out):
+                break
+            P, W, N, table, KT, KP = self.contact.kernel_state  # the knot arrays may grow
+        if fast is not None:
+            commit_out(cycle * cycle_ticks, fast)
         self._snapshot = self._readout = None
+
+    def _hot_path(self) -> tuple[Any, ...]:
+        """What every advance reads, bound once: the controller's and the F/T model's
+        per-cycle calls, the contact's commit, the compiled per-cycle call's entry point
+        and its fixed arguments, the cycle's ticks."""
+        ctl, contact, ft = self.controller, self.contact, self.ft
+        C, at = ctl.motion_state
+        P, W, N, table, KT, KP = contact.kernel_state
+        S = self._kernel_constants
+        run = self._run = _cycle_kernel.entry_point(
+            C, True, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, at, P, W, N, table, KT, KP, 0, S
+        )
+        return (
+            ctl.begin_cycle,
+            ctl.time_of_cycle,
+            ft.add_load_trusted,
+            contact.commit_out,
+            run,
+            C,
+            at,
+            S,
+            self.cycle_ticks,
+        )
+
+    def _checked_cycle(self, cycle: int, tick: int, out: tuple[Any, ...]) -> bool:
+        """Finish controller cycle *cycle* (ending at *tick*) whose compiled call returned
+        *out* and was not fast: a contact step to resume (refill, knot arrays to grow), a
+        position that is not finite, a load the F/T model checks or a possible stop.
+        Return whether the protective stop tripped."""
+        contact = self.contact
+        commit = contact.commit_step
+        if out[0] == _OK:
+            (force, moment, inertial), stud = commit(tick, out)
+        elif out[0] == _cycle_kernel.NOT_FINITE:
+            # nothing appended: the checked path raises (or accepts an overflow)
+            (force, moment, inertial), stud = contact.advance_knot_tick(tick, out[13:16])
+        else:
+            position = out[13:16]
+            out = contact.resume_step(tick, position, out)
+            (force, moment, inertial), stud = commit(tick, out)
+            out = (*out, *position)
+        t = self.controller.time_of_cycle(cycle)
+        mass = self._distal_mass
+        # task frame -> sensor (tool) frame: R^T v with R = diag(1, -1, -1)
+        wrench = (force[0], -force[1], -force[2], moment[0], -moment[1], -moment[2])
+        accel = (inertial[0] / mass, inertial[1] / mass, inertial[2] / mass)
+        load = self.ft.update_trusted(t, wrench, _TOOL_ROWS, accel)
+        safety = self.safety
+        if safety.enabled:
+            fx, fy, fz = out[13:16]
+            sx, sy, sz = stud
+            stop = safety.check(t, (sx - fx, sy - fy, sz - fz), load)
+            if stop is not None:
+                self.stop = stop
+                return True
+        return False
 
     def _retime(self) -> None:
         """Apply the drift steps due at the current cycle (the controller's next)."""
@@ -432,6 +465,7 @@ def compile_kernels() -> None:
 
 
 _OK = _contact_kernel.OK
+_LOAD_OK = _cycle_kernel.LOAD_OK
 
 _NEVER = 1 << 62
 """A cycle index no run reaches: no drift step pending."""

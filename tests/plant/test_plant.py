@@ -346,7 +346,7 @@ def test_the_per_cycle_call_loads_the_ft_sensor_and_stops_as_the_python_models(
     assert plant.stop == stop
     assert plant.controller.cycle == ran
     assert plant.ft.samples_after(-math.inf) == samples
-    assert plant.ft._knot_w[-6:] == loads[-1]
+    assert list(plant.ft._knot_w[-6:]) == loads[-1]
     assert (stop and stop.cause) == cause
 
 
