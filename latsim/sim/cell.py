@@ -155,9 +155,11 @@ class Cell:
         a simulated second)."""
         env, clock, plant, realtime = self.env, self.clock, self.plant, self.realtime
         sensors, device, feedback_row = self.sensors, self.device, self._feedback_row
+        feedback_write, capture_pose = self._feedback_write, sensors.capture_pose
         timeout_ticks, dwell = self._timeout_ticks, self._dwell_s
         start = self._start_tcp
-        set_trusted, set_checked = plant.set_setpoint_trusted, plant.set_setpoint
+        # Plant.set_setpoint_trusted's own call, one layer less per cycle
+        set_trusted, set_checked = plant.controller.set_reference_trusted, plant.set_setpoint
 
         def cycle(event: simpy.Event) -> None:
             tick = int(env.now)
@@ -173,11 +175,30 @@ class Cell:
                 self._finish(False, stop.t_s, "protective-stop")
                 return
             position = plant.position
-            snap = feedback_row(now, position)
-            sensors.capture_pose(now, position)
+            # the feedback row (_feedback_row, inline: this runs every cycle)
+            x, y, z = position
+            stud, force, normal_force, phase, seated, contacts = plant.readout
+            feedback_write(
+                (
+                    now,
+                    x,
+                    y,
+                    z,
+                    stud[0],
+                    stud[1],
+                    stud[2],
+                    force[0],
+                    force[1],
+                    force[2],
+                    normal_force,
+                    phase,
+                    seated,
+                )
+            )
+            capture_pose(now, position)
             if self.onset_s is None and (float(np.linalg.norm(np.array(position) - start)) > 0.001):
                 self.onset_s = now
-            if snap.seated:
+            if seated:
                 if self.seated_since is None:
                     self.seated_since = now
                 if now - self.seated_since >= dwell - 1e-9:
@@ -188,10 +209,9 @@ class Cell:
             if tick >= timeout_ticks:
                 self._finish(False, now, "timeout")
                 return
-            force = snap.contact_force
             # built as the tuple it is: the named tuple's generated __new__ is a Python call
             view = tuple.__new__(
-                RobotView, (now, position, snap.normal_force, force[0], snap.contacts, force)
+                RobotView, (now, position, normal_force, force[0], contacts, force)
             )
             setpoint = device.on_cycle(now, view)
             if setpoint is not None:
