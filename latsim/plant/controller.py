@@ -536,8 +536,14 @@ class EgmControllerModel:
         return self.time_of_cycle(self._cycle)
 
     def time_of_cycle(self, cycle: int) -> float:
-        """Time of cycle boundary *cycle* (s)."""
+        """Time of cycle boundary *cycle* (s): ``t0_s + cycle * params.cycle_s``."""
         return self._t0 + cycle * self._params.cycle_s
+
+    @property
+    def t0_s(self) -> float:
+        """Time of cycle 0 (s): with ``params.cycle_s`` (which :meth:`retime` keeps), what
+        :meth:`time_of_cycle` computes from, for a caller that computes it inline."""
+        return self._t0
 
     @property
     def position(self) -> Vec3:

@@ -256,7 +256,7 @@ class Plant:
         hot = self._hot
         if hot is None:
             hot = self._hot = self._hot_path()
-        begin, time_of, add_load, commit_out, run, C, at, S, cycle_ticks = hot
+        begin, t0, cycle_s, add_load, commit_out, run, C, at, S, cycle_ticks = hot
         P, W, N, table, KT, KP = self.contact.kernel_state
         fast = None  # the last cycle's output while every cycle is fast (not yet committed)
         while cycle < target_cycle:
@@ -278,7 +278,8 @@ class Plant:
                 # the contact's view is committed once, at the last of these cycles (or
                 # before a cycle that needs it): nothing reads it in between
                 fast = out
-                add_load(time_of(cycle), out[16:22])
+                # the controller's time_of_cycle(cycle), inline (the same expression)
+                add_load(t0 + cycle * cycle_s, out[16:22])
                 continue
             if fast is not None:
                 commit_out(tick - cycle_ticks, fast)
@@ -291,9 +292,9 @@ class Plant:
         self._snapshot = self._readout = None
 
     def _hot_path(self) -> tuple[Any, ...]:
-        """What every advance reads, bound once: the controller's and the F/T model's
-        per-cycle calls, the contact's commit, the compiled per-cycle call's entry point
-        and its fixed arguments, the cycle's ticks."""
+        """What every advance reads, bound once: the controller's per-cycle call and its
+        time base, the F/T model's per-cycle call, the contact's commit, the compiled
+        per-cycle call's entry point and its fixed arguments, the cycle's ticks."""
         ctl, contact, ft = self.controller, self.contact, self.ft
         C, at = ctl.motion_state
         P, W, N, table, KT, KP = contact.kernel_state
@@ -303,7 +304,8 @@ class Plant:
         )
         return (
             ctl.begin_cycle,
-            ctl.time_of_cycle,
+            ctl.t0_s,
+            ctl.params.cycle_s,  # retime keeps it
             ft.add_load_trusted,
             contact.commit_out,
             run,

@@ -368,3 +368,23 @@ def test_the_plants_entry_point_is_the_dispatchers_compiled_cycle() -> None:
     for a, b in zip((C, P, W, N, table, KT, KP), saved, strict=True):
         a[...] = b
     assert plant._run(*args[:15], tick, S) == via_dispatcher
+
+
+def test_the_ft_knots_are_stamped_with_the_controllers_cycle_times_across_drift() -> None:
+    # the plant computes each cycle's time inline from the controller's time base; across
+    # a gain and a delay step (retimes) it must stay time_of_cycle, bit for bit
+    from latsim.plant import ControllerStep
+
+    steps = (
+        ControllerStep(at_s=0.2, pipeline_delay_s=0.032),
+        ControllerStep(at_s=0.5, kp_per_s=9.0),
+    )
+    plant = make_plant(replace(PARAMS, controller_drift=steps))
+    for k in range(100):
+        plant.set_setpoint(setpoint(k))
+        plant.advance_to_tick((k + 1) * plant.sample_ticks)
+        first = plant.controller.cycle - len(plant.ft._knot_t) + 1
+        expected = [plant.controller.time_of_cycle(c) for c in range(first, first + 3)]
+        assert list(plant.ft._knot_t[:3]) == expected[: len(plant.ft._knot_t[:3])]
+        assert plant.ft._knot_t[-1] == plant.controller.time_s
+    assert plant.controller.params.kp_per_s == 9.0
