@@ -52,6 +52,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from itertools import islice
 from typing import Final
 
 import numpy as np
@@ -188,18 +189,25 @@ class OnlineLatencyEstimator:
         self._lags = np.arange(p.min_lag_s, p.max_lag_s + p.lag_step_s / 2, p.lag_step_s)
         self._taus = p.time_constants_s
         self._cmd_t: deque[float] = deque()
-        self._cmd_x: deque[tuple[float, float, float]] = deque()
-        # the commands through a first-order lag of every searched time constant, kept in
-        # step with them. Commands wait in _incoming (checked, in order) until a fit is due
-        # or too many wait: the per-command path is one append, the history and the
-        # filters are brought up to date once per fit, command by command as before
-        self._cmd_f: deque[FloatArray] = deque()
+        # the kept commands (time, position, and through a first-order lag of every searched
+        # time constant) are rows lo:hi of growing arrays, in step with _cmd_t: a fit reads
+        # them as views, with nothing to convert or stack. Commands wait in _incoming
+        # (checked, in order) until a fit is due or too many wait: the per-command path is
+        # one append, the history and the filters are brought up to date once per fit,
+        # command by command as before (the filter in a compiled kernel)
+        self._ring_t = np.empty(_RING_START)
+        self._ring_x = np.empty((_RING_START, 3))
+        self._ring_f = np.empty((self._taus.size, _RING_START, 3))
+        self._lo = 0
+        self._hi = 0
         self._incoming: list[tuple[float, tuple[float, float, float] | FloatArray]] = []
         self._last_cmd_t = -math.inf
-        self._cmd_state: FloatArray | None = None
-        self._cmd_prev_t = -math.inf
-        self._cmd_prev_x: FloatArray = np.zeros(3)
-        self._coefficients: dict[float, tuple[FloatArray, FloatArray, FloatArray]] = {}
+        self._filtered_any = False
+        self._prev_t = -math.inf
+        self._zero_tau = self._taus == 0.0
+        # filter coefficients (a, 1 - a, c) by step length: rows of a table the kernel reads
+        self._coefficient_rows: dict[float, int] = {}
+        self._coefficient_table = np.empty((_COEFFICIENTS_KEPT, 3, self._taus.size))
         self._fb_t: deque[float] = deque()
         self._fb_x: deque[tuple[float, float, float]] = deque()
         self._last_fb_t = -math.inf
@@ -210,6 +218,8 @@ class OnlineLatencyEstimator:
         """The last :data:`FITS_KEPT` fits attempted, oldest first (diagnostics)."""
         self.accepted_fits = 0
         """How many fits have been accepted so far."""
+        if not _compiled:
+            compile_kernels()
 
     @property
     def estimate_s(self) -> float:
@@ -293,73 +303,121 @@ class OnlineLatencyEstimator:
                     self._accepted.append(fit.lag_s)
                     self._estimate = float(np.median(np.fromiter(self._accepted, float)))
 
+    @property
+    def _cmd_f(self) -> list[FloatArray]:
+        """The kept commands through the filters, one ``(n_tau, 3)`` array per command
+        (diagnostics and tests; the fit reads the arrays)."""
+        return [self._ring_f[:, r, :] for r in range(self._lo, self._hi)]
+
     def _take_commands(self) -> None:
         """Move the waiting commands into the history and through the filters, one by one
         in order (the history dropping what is older than ``keep_s`` after each, as it
         did when each command was taken as it came), and keep the filtered history in step
-        with the kept commands."""
-        times, values = self._cmd_t, self._cmd_x
+        with the kept commands. A non-finite array command raises after the ones before it
+        have been taken in."""
+        incoming = self._incoming
+        self._make_room(len(incoming))
+        times, ring_t, ring_x = self._cmd_t, self._ring_t, self._ring_x
         keep = self.params.keep_s
-        for t, position in self._incoming:
-            if isinstance(position, tuple):
-                point = position
-            else:  # an array of add_command_array
-                x, y, z = position[:3].tolist()
-                if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-                    self._incoming.clear()
-                    raise DataError(
-                        f"OnlineLatencyEstimator.add_command_array: position must be "
-                        f"finite, got {position!r} at t = {t!r} s"
-                    )
-                point = (x, y, z)
-            times.append(t)
-            values.append(point)
-            horizon = t - keep
-            while len(times) > 2 and times[1] < horizon:
-                times.popleft()
-                values.popleft()
-            self._filter_command(t, point)
-        self._incoming.clear()
-        filtered, kept = self._cmd_f, len(times)
-        while len(filtered) > kept:
-            filtered.popleft()
+        rows, table = self._coefficient_rows, self._coefficient_table
+        lo = self._lo
+        r = first = self._hi
+        prev = self._prev_t
+        which: list[int] = []  # per command, its coefficient row (-1: a step h <= 0)
+        try:
+            for t, position in incoming:
+                if isinstance(position, tuple):
+                    point = position
+                else:  # an array of add_command_array
+                    x, y, z = position[:3].tolist()
+                    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+                        raise DataError(
+                            f"OnlineLatencyEstimator.add_command_array: position must be "
+                            f"finite, got {position!r} at t = {t!r} s"
+                        )
+                    point = (x, y, z)
+                h = t - prev  # inf for the very first command, which has no step
+                if h > 0.0 and h not in rows and prev > -math.inf:
+                    if len(rows) >= _COEFFICIENTS_KEPT:  # the table is full: filter what
+                        self._filter(first, r, which)  # has its rows, then start afresh
+                        first, which = r, []
+                        rows.clear()
+                    row = len(rows)
+                    table[row] = self._coefficients_for(h)
+                    rows[h] = row
+                which.append(rows[h] if h > 0.0 and prev > -math.inf else -1)
+                ring_t[r] = t
+                ring_x[r] = point
+                r += 1
+                prev = t
+                times.append(t)
+                horizon = t - keep
+                while len(times) > 2 and times[1] < horizon:
+                    times.popleft()
+                    lo += 1
+        finally:
+            incoming.clear()
+            self._filter(first, r, which)
+            self._lo, self._hi, self._prev_t = lo, r, prev
 
-    def _filter_command(self, t: float, x: tuple[float, float, float]) -> None:
-        """Advance the command's first-order lags (one per time constant) to the command
-        at *t*: the command is linear between its samples, so the update is exact,
-        ``y <- a y + (1 - a) u0 + (1 - T (1 - a) / h) (u1 - u0)`` with ``a = exp(-h / T)``
-        (``y = u1`` for ``T = 0``; ``y`` unchanged for ``h = 0``)."""
-        u1 = np.array(x)
-        state = self._cmd_state
-        if state is None:
-            state = np.repeat(u1[None, :], self._taus.size, axis=0)
+    def _make_room(self, count: int) -> None:
+        """Make room for *count* more commands after the kept ones: move them to the start
+        of the arrays, or into arrays twice as long when they fill half."""
+        lo, hi, size = self._lo, self._hi, self._ring_t.size
+        if hi + count <= size:
+            return
+        kept = hi - lo
+        if kept + count > size // 2:
+            size = 2 * max(size, kept + count)
+            ring_t, ring_x = np.empty(size), np.empty((size, 3))
+            ring_f = np.empty((self._taus.size, size, 3))
         else:
-            h = t - self._cmd_prev_t
-            u0 = self._cmd_prev_x
-            if h > 0.0:
-                a, b, c = self._coefficients.get(h) or self._coefficients_for(h)
-                state = a * state + b * u0 + c * (u1 - u0)
-            else:
-                state = state.copy()
-                state[self._taus == 0.0] = u1
-        self._cmd_state = state
-        self._cmd_prev_t, self._cmd_prev_x = t, u1
-        self._cmd_f.append(state)
+            ring_t, ring_x, ring_f = self._ring_t, self._ring_x, self._ring_f
+        # (numpy copies overlapping ranges as if through a temporary)
+        ring_t[:kept] = self._ring_t[lo:hi]
+        ring_x[:kept] = self._ring_x[lo:hi]
+        ring_f[:, :kept] = self._ring_f[:, lo:hi]
+        self._ring_t, self._ring_x, self._ring_f = ring_t, ring_x, ring_f
+        self._lo, self._hi = 0, kept
 
-    def _coefficients_for(self, h: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``(a, 1 - a, c)`` of :meth:`_filter_command` for a step *h* > 0, as columns, kept
-        for the next step of the same length (the command period repeats)."""
+    def _filter(self, first: int, stop: int, which: list[int]) -> None:
+        """Advance the command's first-order lags (one per time constant) through the
+        commands in rows ``first:stop`` (*which*: each one's coefficient row): the command
+        is linear between its samples, so the update is exact,
+        ``y <- a y + (1 - a) u0 + (1 - T (1 - a) / h) (u1 - u0)`` with ``a = exp(-h / T)``
+        (``y = u1`` for ``T = 0``; ``y`` unchanged for ``h = 0``), numpy's expression
+        element by element (:func:`latsim.calibration._online_kernel.filter_commands`)."""
+        if first >= stop:
+            return
+        if not self._filtered_any:  # the very first command: every lag starts on it
+            self._filtered_any = True
+            self._ring_f[:, first, :] = self._ring_x[first]
+            first += 1
+            which = which[1:]
+            if first >= stop:
+                return
+        from latsim.calibration._online_kernel import filter_commands  # numba: not at import
+
+        filter_commands(
+            self._ring_t,
+            self._ring_x,
+            self._ring_f,
+            first,
+            stop,
+            self._coefficient_table,
+            np.array(which, dtype=np.int64),
+            self._zero_tau,
+        )
+
+    def _coefficients_for(self, h: float) -> FloatArray:
+        """``(a, 1 - a, c)`` of :meth:`_filter` for a step *h* > 0, one row each."""
         taus = self._taus
         positive = taus > 0.0
         a = np.zeros(taus.size)
         a[positive] = np.exp(-h / taus[positive])
         c = np.ones(taus.size)
         c[positive] = 1.0 - taus[positive] * (1.0 - a[positive]) / h
-        if len(self._coefficients) >= _COEFFICIENTS_KEPT:
-            self._coefficients.clear()
-        columns = a[:, None], (1.0 - a)[:, None], c[:, None]
-        self._coefficients[h] = columns
-        return columns
+        return np.stack((a, 1.0 - a, c))
 
     def _fit(self, t_end: float) -> LagFit | None:
         p = self.params
@@ -368,14 +426,16 @@ class OnlineLatencyEstimator:
         if len(self._cmd_t) < 2:
             return None
         fb_t = np.fromiter(self._fb_t, float)
-        in_window = fb_t >= t_end - p.window_s
-        if int(in_window.sum()) < 5:
+        # the window is a suffix (the times are in order): its first sample is the first
+        # at or after its start
+        start = int(np.searchsorted(fb_t, t_end - p.window_s, side="left"))
+        if fb_t.size - start < 5:
             return LagFit(t_end, math.nan, math.nan, 0.0, False, "too-few-samples")
-        tk = fb_t[in_window]
-        xk = np.array(self._fb_x, dtype=np.float64)[in_window]
-        ct = np.fromiter(self._cmd_t, float)
-        cx = np.array(self._cmd_x, dtype=np.float64)
-        filtered = np.stack(tuple(self._cmd_f), axis=1)  # (n_tau, n_cmd, 3)
+        tk = fb_t[start:]
+        xk = np.array(list(islice(self._fb_x, start, None)), dtype=np.float64)
+        lo, hi = self._lo, self._hi
+        ct, cx = self._ring_t[lo:hi], self._ring_x[lo:hi]
+        filtered = self._ring_f[:, lo:hi]  # (n_tau, n_cmd, 3)
         taus, lags = self._taus, self._lags
         # a cell (T, L) of the grid has dead time D = L - T >= 0 and a shifted window that
         # starts after the first command kept (else the command before it is unknown)
@@ -434,6 +494,8 @@ _INCOMING_MAX: Final[int] = 256
 """Commands that may wait to be taken in (bounds the memory when no feedback comes)."""
 _COEFFICIENTS_KEPT: Final[int] = 64
 """Step lengths whose filter coefficients are kept."""
+_RING_START: Final[int] = 512
+"""Commands the history's arrays hold at first (they grow when half full)."""
 _COARSE_TAU: Final[int] = 2
 """Time-constant grid steps between the cells of the coarse search."""
 _COARSE_LAG: Final[int] = 3
@@ -512,7 +574,31 @@ def _fill_cost(
 ) -> None:
     """Mean squared residual of the first-order-plus-dead-time model in every chosen cell
     of the (T, L) grid, with the lag's unknown state at the window start fitted per axis as
-    a decaying offset (least squares, closed form)."""
+    a decaying offset (least squares, closed form). The cells of a row are costed by the
+    compiled kernel (:func:`latsim.calibration._online_kernel.row_cost`, bit-identical to
+    :func:`_fill_cost_numpy`); ``decay @ decay`` stays numpy's (BLAS)."""
+    from latsim.calibration._online_kernel import row_cost  # numba: not at import
+
+    scratch = np.empty(3 * tk.size)
+    for i in np.flatnonzero(cells.any(axis=1)):
+        cols = np.flatnonzero(cells[i])
+        decay = _decay(tk, float(taus[i]))
+        norm = float(decay @ decay)
+        row_cost(cost, int(i), cols, dead[i, cols], ct, filtered[i], tk, xk, decay, norm, scratch)
+
+
+def _fill_cost_numpy(
+    cost: FloatArray,
+    cells: npt.NDArray[np.bool_],
+    ct: FloatArray,
+    filtered: FloatArray,
+    tk: FloatArray,
+    xk: FloatArray,
+    taus: FloatArray,
+    dead: FloatArray,
+) -> None:
+    """:func:`_fill_cost` in numpy, row by row: the code the compiled kernel replaced, kept
+    as its oracle (tests/calibration/test_online_kernel.py)."""
     for i in np.flatnonzero(cells.any(axis=1)):
         cols = np.flatnonzero(cells[i])
         d = dead[i, cols]
@@ -539,4 +625,39 @@ def _model(
     return model
 
 
-__all__ = ["FITS_KEPT", "LagFit", "OnlineEstimatorParams", "OnlineLatencyEstimator"]
+_compiled = False
+
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's on-disk cache) the estimator's kernel now by running a
+    few fits on a ramp: a parent calls it before forking workers, which then inherit it
+    instead of each compiling it. An estimator calls it when it is made (once per process),
+    so that its first fit in a real-time loop does not stop to import and load."""
+    global _compiled
+    if _compiled:
+        return
+    _compiled = True
+    estimator = OnlineLatencyEstimator(
+        0.1,
+        OnlineEstimatorParams(
+            window_s=0.2,
+            max_lag_s=0.1,
+            keep_s=0.4,
+            update_period_s=0.05,
+            lag_step_s=0.01,
+            max_time_constant_s=0.04,
+        ),
+    )
+    for k in range(40):
+        t = k * 0.01
+        estimator.add_command(t, (0.01 * t, 0.0, 0.0))
+        estimator.add_feedback(t, (0.01 * max(t - 0.03, 0.0), 0.0, 0.0))
+
+
+__all__ = [
+    "FITS_KEPT",
+    "LagFit",
+    "OnlineEstimatorParams",
+    "OnlineLatencyEstimator",
+    "compile_kernels",
+]

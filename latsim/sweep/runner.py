@@ -49,6 +49,7 @@ from typing import Any
 import pandas as pd
 
 from latsim.atomic import write_bytes_atomic, write_json_atomic
+from latsim.calibration.online import compile_kernels as compile_estimator_kernels
 from latsim.data import (
     Episode,
     ProcessedDemos,
@@ -669,6 +670,7 @@ def run_sweep(
     preload_metrics()
     compile_plant_kernels()
     compile_hog_kernels()
+    compile_estimator_kernels()
     try:
         demo_keys = {spec: run_provenance(scenario, spec, None)[RUN_KEY] for spec in demos}
         processed: dict[str, ProcessedDemos] = {}

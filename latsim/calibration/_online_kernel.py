@@ -1,0 +1,239 @@
+"""The compiled part of :mod:`latsim.calibration.online`: the cost of the grid's cells and
+the commands' first-order lags (numba, cached on disk).
+
+:func:`row_cost` is the numpy code of one time constant's row it replaced (``_fill_cost``
+in :mod:`latsim.calibration.online`, kept there as the oracle), operation for operation and
+element by element, so every cost is bit-identical to it (tests/calibration/
+test_online_kernel.py runs both on random windows; the estimator's fits are compared
+whole on random drives):
+
+- the same expressions in the same order (numba does not reassociate or contract into
+  fused multiply-adds without ``fastmath``, which is off);
+- the squared residuals of a cell summed as numpy's ``add.reduce`` sums a contiguous run:
+  pairwise (:func:`_pairwise`, numpy's ``pairwise_sum``: eight accumulators up to 128
+  numbers, halves cut at a multiple of eight above), after numpy's initial 0;
+- the projection on the decay (numpy's ``einsum("lka,k->la")``) and the three squared
+  projections summed in order, from 0;
+- ``decay @ decay`` (BLAS) is not here: the caller passes its value.
+
+A cell costs no temporaries but one scratch run of ``3 K`` numbers: the fit's working set
+is a few kilobytes, not the megabyte of the numpy rows (which pushed the executor's
+per-cycle data out of the cache). The kernel checks nothing (the estimator's arrays are
+built by it, finite and in order).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+
+Floats = npt.NDArray[np.float64]
+Ints = npt.NDArray[np.int64]
+
+_BLOCK = 128
+"""numpy's ``PW_BLOCKSIZE``."""
+
+
+@njit(cache=True)
+def _block(a: Floats, start: int, n: int) -> float:  # pragma: no cover - compiled
+    """numpy's ``pairwise_sum`` of ``a[start:start + n]`` for ``n <= 128`` (no split)."""
+    if n < 8:
+        res = -0.0
+        for i in range(start, start + n):
+            res += a[i]
+        return res
+    r0 = a[start]
+    r1 = a[start + 1]
+    r2 = a[start + 2]
+    r3 = a[start + 3]
+    r4 = a[start + 4]
+    r5 = a[start + 5]
+    r6 = a[start + 6]
+    r7 = a[start + 7]
+    i = 8
+    end = n - (n % 8)
+    while i < end:
+        b = start + i
+        r0 += a[b]
+        r1 += a[b + 1]
+        r2 += a[b + 2]
+        r3 += a[b + 3]
+        r4 += a[b + 4]
+        r5 += a[b + 5]
+        r6 += a[b + 6]
+        r7 += a[b + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[start + i]
+        i += 1
+    return float(res)
+
+
+@njit(cache=True)
+def _pairwise(a: Floats, n: int, stack: Ints, partial: Floats) -> float:  # pragma: no cover
+    """numpy's ``pairwise_sum`` of ``a[:n]`` (unit stride): blocks of at most 128 summed by
+    :func:`_block`, a longer run split at half its length rounded down to a multiple of 8
+    and the halves' sums added, left + right. numpy recurses; this walks the same tree
+    with an explicit stack (numba's disk cache does not keep recursive functions):
+    *stack* ``(depth, 3)`` rows of (start, length, halves done), *partial* the sums of
+    finished halves, both at least ``log2(n) + 2`` long."""
+    if n <= _BLOCK:
+        return _block(a, 0, n)
+    top = 0
+    stack[0, 0] = 0
+    stack[0, 1] = n
+    stack[0, 2] = 0
+    done = 0
+    while top >= 0:
+        start = stack[top, 0]
+        m = stack[top, 1]
+        if m <= _BLOCK:
+            partial[done] = _block(a, start, m)
+            done += 1
+            top -= 1
+            continue
+        half = m // 2
+        half -= half % 8
+        stage = stack[top, 2]
+        stack[top, 2] = stage + 1
+        if stage == 0:  # the left half first
+            top += 1
+            stack[top, 0] = start
+            stack[top, 1] = half
+            stack[top, 2] = 0
+        elif stage == 1:  # then the right
+            top += 1
+            stack[top, 0] = start + half
+            stack[top, 1] = m - half
+            stack[top, 2] = 0
+        else:  # both done: their sum replaces them
+            done -= 1
+            partial[done - 1] = partial[done - 1] + partial[done]
+            top -= 1
+    return float(partial[0])
+
+
+@njit(cache=True)
+def row_cost(
+    cost: Floats,
+    row: int,
+    cols: Ints,
+    dead: Floats,
+    ct: Floats,
+    values: Floats,
+    tk: Floats,
+    xk: Floats,
+    decay: Floats,
+    norm: float,
+    scratch: Floats,
+) -> None:  # pragma: no cover - compiled
+    """``cost[row, cols]``: the mean squared residual of the model in each cell.
+
+    :param dead: ``(len(cols),)`` the cells' dead times.
+    :param ct: ``(n,)`` the command times, ``n >= 2``, non-decreasing; *tk* too (so each
+        cell's interpolation index is found once and then walked forward).
+    :param values: ``(n, 3)`` the commands through the row's first-order lag.
+    :param tk: ``(K,)`` the window's feedback times; *xk* ``(K, 3)`` its positions.
+    :param decay: ``(K,)`` the initial offset's decay; *norm* its squared norm (0: none).
+    :param scratch: at least ``3 K`` numbers of working space.
+    """
+    n = ct.size
+    size = tk.size
+    depth = 2
+    while (1 << depth) < 3 * size:
+        depth += 1
+    stack = np.empty((depth + 2, 3), np.int64)
+    partial = np.empty(depth + 2)
+    for c in range(cols.size):
+        d = dead[c]
+        p0 = 0.0
+        p1 = 0.0
+        p2 = 0.0
+        right = 0  # searchsorted(ct, query, side="right"): the queries only grow with k
+        for k in range(size):
+            query = tk[k] - d
+            if k == 0:
+                lo = 0
+                hi = n
+                while lo < hi:
+                    mid = (lo + hi) >> 1
+                    if query < ct[mid]:
+                        hi = mid
+                    else:
+                        lo = mid + 1
+                right = lo
+            else:
+                while right < n and not (query < ct[right]):
+                    right += 1
+            j = right - 1  # clipped to [0, n - 2]
+            if j < 0:
+                j = 0
+            if j > n - 2:
+                j = n - 2
+            span = ct[j + 1] - ct[j]
+            w = (query - ct[j]) / span if span > 0.0 else 0.0
+            # np.clip(w, 0, 1) as numpy's clip loop: max then min, each keeping a NaN and
+            # taking the bound on a tie (so -0.0 becomes 0.0)
+            if not np.isnan(w):
+                w = w if w > 0.0 else 0.0
+                w = w if w < 1.0 else 1.0
+            v0 = values[j, 0]
+            v1 = values[j, 1]
+            v2 = values[j, 2]
+            r0 = xk[k, 0] - (v0 + (values[j + 1, 0] - v0) * w)
+            r1 = xk[k, 1] - (v1 + (values[j + 1, 1] - v1) * w)
+            r2 = xk[k, 2] - (v2 + (values[j + 1, 2] - v2) * w)
+            scratch[3 * k] = r0 * r0
+            scratch[3 * k + 1] = r1 * r1
+            scratch[3 * k + 2] = r2 * r2
+            e = decay[k]
+            p0 += r0 * e
+            p1 += r1 * e
+            p2 += r2 * e
+        sq = 0.0 + _pairwise(scratch, 3 * size, stack, partial)
+        if norm > 0.0:
+            sq = sq - (((0.0 + p0 * p0) + p1 * p1) + p2 * p2) / norm
+        cost[row, cols[c]] = sq / size
+
+
+@njit(cache=True)
+def filter_commands(
+    ring_t: Floats,
+    ring_x: Floats,
+    ring_f: Floats,
+    first: int,
+    stop: int,
+    table: Floats,
+    which: Ints,
+    zero_tau: npt.NDArray[np.bool_],
+) -> None:  # pragma: no cover - compiled
+    """The first-order lags of every time constant through the commands in rows
+    ``first:stop`` (``first >= 1``: row ``first - 1`` holds the state before them).
+
+    numpy's ``a * state + b * u0 + c * (u1 - u0)`` per element, left to right, with
+    ``(a, b, c) = table[which[m]]`` (rows of ``(n_tau,)``) for a step ``h > 0``; for
+    ``which[m] < 0`` (``h <= 0``) the state is kept but for the lags of ``T = 0``
+    (*zero_tau*), which take the command.
+
+    :param ring_t: ``(cap,)`` command times; *ring_x* ``(cap, 3)`` positions; *ring_f*
+        ``(n_tau, cap, 3)`` the filtered commands, rows ``first:stop`` written.
+    """
+    n_tau = ring_f.shape[0]
+    for r in range(first, stop):
+        k = which[r - first]
+        if k >= 0:
+            for i in range(n_tau):
+                a = table[k, 0, i]
+                b = table[k, 1, i]
+                c = table[k, 2, i]
+                for ax in range(3):
+                    u0 = ring_x[r - 1, ax]
+                    ring_f[i, r, ax] = (a * ring_f[i, r - 1, ax] + b * u0) + c * (
+                        ring_x[r, ax] - u0
+                    )
+        else:
+            for i in range(n_tau):
+                for ax in range(3):
+                    ring_f[i, r, ax] = ring_x[r, ax] if zero_tau[i] else ring_f[i, r - 1, ax]

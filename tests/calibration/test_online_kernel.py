@@ -1,0 +1,76 @@
+"""The online estimator's compiled cost kernel against the numpy code it replaced (issue 14):
+every cell's cost bit for bit, on random windows, grids and command histories (repeated
+command times, windows past either end of the commands, long windows whose sums split
+into several pairwise blocks)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from latsim.calibration import _online_kernel
+from latsim.calibration.online import _fill_cost, _fill_cost_numpy
+
+
+def _window(
+    seed: int, n_cmd: int, n_fb: int, n_tau: int, n_lag: int, repeats: bool
+) -> tuple[Any, ...]:
+    rng = np.random.default_rng(seed)
+    ct = np.sort(rng.uniform(0.0, 3.0, n_cmd))
+    if repeats:
+        ct[rng.integers(0, n_cmd, max(n_cmd // 4, 1))] = ct[n_cmd // 2]
+        ct.sort()
+    scale = float(rng.choice([1e-3, 1.0, 1e3]))
+    filtered = rng.normal(size=(n_tau, n_cmd, 3)) * scale
+    tk = np.sort(rng.uniform(0.5, 3.5, n_fb))
+    xk = rng.normal(size=(n_fb, 3)) * scale
+    taus = np.arange(n_tau) * 0.02
+    lags = np.arange(n_lag) * 0.004
+    dead = lags[None, :] - taus[:, None]
+    cells = rng.random(dead.shape) < 0.6
+    return ct, filtered, tk, xk, taus, dead, cells
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.integers(2, 400),
+    st.integers(1, 700),
+    st.integers(1, 27),
+    st.integers(1, 160),
+    st.booleans(),
+)
+def test_kernel_costs_are_the_numpy_costs_bit_for_bit(
+    seed: int, n_cmd: int, n_fb: int, n_tau: int, n_lag: int, repeats: bool
+) -> None:
+    ct, filtered, tk, xk, taus, dead, cells = _window(seed, n_cmd, n_fb, n_tau, n_lag, repeats)
+    fast = np.full(dead.shape, np.inf)
+    slow = fast.copy()
+    _fill_cost(fast, cells, ct, filtered, tk, xk, taus, dead)
+    _fill_cost_numpy(slow, cells, ct, filtered, tk, xk, taus, dead)
+    assert fast.tobytes() == slow.tobytes()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(0, 5000))
+def test_pairwise_sum_is_numpys(seed: int, n: int) -> None:
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=n) * 10.0 ** rng.uniform(-8, 8, n)
+    stack = np.empty((16, 3), np.int64)
+    partial = np.empty(16)
+    got = 0.0 + _online_kernel._pairwise(a, n, stack, partial)
+    assert got.hex() == float(np.add.reduce(a)).hex()
+
+
+def test_pairwise_sum_keeps_numpys_order_on_a_cancelling_run() -> None:
+    # a run whose sum depends on the order: numpy's blocks of 8 accumulators, halves at
+    # multiples of 8, give one answer; a sequential sum another
+    a = np.tile([1e16, 1.0, -1e16, 1.0, 3.0, -3.0, 0.5, 0.25], 40)
+    stack = np.empty((16, 3), np.int64)
+    partial = np.empty(16)
+    got = _online_kernel._pairwise(a, a.size, stack, partial)
+    assert got == float(np.add.reduce(a))
+    assert got != float(sum(a.tolist()))
