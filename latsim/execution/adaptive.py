@@ -19,12 +19,15 @@ import numpy as np
 from latsim.calibration.online import OnlineEstimatorParams, OnlineLatencyEstimator
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError
-from latsim.execution.base import TargetProjection
-from latsim.execution.command import Command, Workspace
+from latsim.execution.base import ExecutorBase, Target, TargetProjection
+from latsim.execution.buffer import TIME_TOLERANCE
+from latsim.execution.command import Command, CommandReason, Workspace
 from latsim.execution.registry import register_strategy
 from latsim.execution.switching import TimeSampledExecutor
 
 _FLOAT64 = np.dtype(np.float64)
+_NEVER = -math.inf
+_base_command = ExecutorBase.command
 
 
 @register_strategy(
@@ -80,26 +83,21 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         return self._delta_now
 
     def command(self, now: float) -> Command:
-        command = super().command(now)
+        command = _base_command(self, now)
         target = command.target
         if target is not None:  # read-only and finite: the estimator reads it at its fit
             self._add_command(now, target)
         return command
 
-    def _feedback(self, t_capture: float, pose: FloatArray, now: float) -> None:
-        if type(pose) is np.ndarray and pose.ndim == 1 and pose.dtype == _FLOAT64:
-            values = pose[:3].tolist()
-            if len(values) == 3:
-                x, y, z = values
-                self.estimator.add_feedback_xyz(t_capture, x, y, z)
-                return
-        self.estimator.add_feedback(t_capture, pose[:3])
-
-    def _delta(self, now: float) -> float:
+    def _next(self, now: float) -> tuple[Target | None, CommandReason, float | None]:
+        # TimeSampledExecutor._next with its _tau and this executor's delta inlined (the
+        # per-cycle path: two calls fewer); delta moves only when a buffer is sampled
+        buffer = self._buffer
+        if buffer is None:
+            return None, CommandReason.NO_CHUNK, None
         goal = self.estimator.estimate_s
         at = self._delta_at
-        elapsed = 0.0 if math.isinf(at) else now - at
-        step = self.max_delta_rate * elapsed
+        step = 0.0 if at == _NEVER else self.max_delta_rate * (now - at)
         self._delta_at = now
         current = self._delta_now
         # min(max(goal - current, -step), step) by comparisons (the same picks, signed
@@ -110,7 +108,26 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         if step < change:
             change = step
         self._delta_now = current = current + change
-        return current
+        # a sample time never goes back, even if delta shrinks faster than time passes
+        tau = now + current
+        if tau < self._last_tau:
+            tau = self._last_tau
+        self._last_tau = tau
+        if tau > buffer.last_time + TIME_TOLERANCE:
+            self._start = len(buffer)
+            return None, CommandReason.STALE_BUFFER, None
+        target, right = buffer.sample_values(tau, self._start)
+        self._start = right
+        return target, CommandReason.NEW, tau
+
+    def _feedback(self, t_capture: float, pose: FloatArray, now: float) -> None:
+        if type(pose) is np.ndarray and pose.ndim == 1 and pose.dtype == _FLOAT64:
+            values = pose[:3].tolist()
+            if len(values) == 3:
+                x, y, z = values
+                self.estimator.add_feedback_xyz(t_capture, x, y, z)
+                return
+        self.estimator.add_feedback(t_capture, pose[:3])
 
 
 __all__ = ["AdaptiveLatencyAwareExecutor"]
