@@ -1,8 +1,8 @@
 """The compiled part of :mod:`latsim.calibration.online`: the cost of the grid's cells and
 the commands' first-order lags (numba, cached on disk).
 
-:func:`row_cost` is the numpy code of one time constant's row it replaced (``_fill_cost``
-in :mod:`latsim.calibration.online`, kept there as the oracle), operation for operation and
+:func:`grid_cost` is the numpy code it replaced (``_fill_cost_numpy`` in
+:mod:`latsim.calibration.online`, kept there as the oracle), operation for operation and
 element by element, so every cost is bit-identical to it (tests/calibration/
 test_online_kernel.py runs both on random windows; the estimator's fits are compared
 whole on random drives):
@@ -14,12 +14,15 @@ whole on random drives):
   numbers, halves cut at a multiple of eight above), after numpy's initial 0;
 - the projection on the decay (numpy's ``einsum("lka,k->la")``) and the three squared
   projections summed in order, from 0;
-- ``decay @ decay`` (BLAS) is not here: the caller passes its value.
+- the decay (numpy's ``exp``, whose vectorised form differs from libm's in the last bit)
+  and ``decay @ decay`` (BLAS) are not here: the caller passes them.
 
 A cell costs no temporaries but one scratch run of ``3 K`` numbers: the fit's working set
 is a few kilobytes, not the megabyte of the numpy rows (which pushed the executor's
-per-cycle data out of the cache). The kernel checks nothing (the estimator's arrays are
-built by it, finite and in order).
+per-cycle data out of the cache), and one call costs every chosen cell of the grid. The
+commands come as the estimator's arrays and their kept rows ``lo:hi`` (so their layout,
+and the compiled specialisation, never change). The kernels check nothing (the estimator
+builds their arrays, finite and in order).
 """
 
 from __future__ import annotations
@@ -116,86 +119,96 @@ def _pairwise(a: Floats, n: int, stack: Ints, partial: Floats) -> float:  # prag
 
 
 @njit(cache=True)
-def row_cost(
+def grid_cost(
     cost: Floats,
-    row: int,
-    cols: Ints,
-    dead: Floats,
-    ct: Floats,
-    values: Floats,
+    cells: npt.NDArray[np.bool_],
+    rows: Ints,
+    ring_t: Floats,
+    ring_f: Floats,
+    lo: int,
+    hi: int,
     tk: Floats,
     xk: Floats,
-    decay: Floats,
-    norm: float,
-    scratch: Floats,
+    dead: Floats,
+    decays: Floats,
+    norms: Floats,
 ) -> None:  # pragma: no cover - compiled
-    """``cost[row, cols]``: the mean squared residual of the model in each cell.
+    """``cost[i, l]`` for every chosen cell (``cells[i, l]``, *i* in *rows*): the mean
+    squared residual of the model, its initial offset fitted.
 
-    :param dead: ``(len(cols),)`` the cells' dead times.
-    :param ct: ``(n,)`` the command times, ``n >= 2``, non-decreasing; *tk* too (so each
-        cell's interpolation index is found once and then walked forward).
-    :param values: ``(n, 3)`` the commands through the row's first-order lag.
-    :param tk: ``(K,)`` the window's feedback times; *xk* ``(K, 3)`` its positions.
-    :param decay: ``(K,)`` the initial offset's decay; *norm* its squared norm (0: none).
-    :param scratch: at least ``3 K`` numbers of working space.
+    :param ring_t: command times, rows ``lo:hi`` the kept ones (``hi - lo >= 2``), in
+        order; *tk* (``(K,)``, the window's feedback times) in order too, so each cell's
+        interpolation index is found once and then walked forward.
+    :param ring_f: ``(n_tau, cap, 3)`` the commands through each time constant's lag.
+    :param xk: ``(K, 3)`` the window's feedback positions.
+    :param dead: ``(n_tau, n_lag)`` the cells' dead times.
+    :param decays: ``(n_tau, K)`` row *i*'s initial-offset decay; *norms* its squared
+        norm (0: none), both filled by the caller for the chosen rows.
     """
-    n = ct.size
+    n = hi - lo
     size = tk.size
+    scratch = np.empty(3 * size)
     depth = 2
     while (1 << depth) < 3 * size:
         depth += 1
     stack = np.empty((depth + 2, 3), np.int64)
     partial = np.empty(depth + 2)
-    for c in range(cols.size):
-        d = dead[c]
-        p0 = 0.0
-        p1 = 0.0
-        p2 = 0.0
-        right = 0  # searchsorted(ct, query, side="right"): the queries only grow with k
-        for k in range(size):
-            query = tk[k] - d
-            if k == 0:
-                lo = 0
-                hi = n
-                while lo < hi:
-                    mid = (lo + hi) >> 1
-                    if query < ct[mid]:
-                        hi = mid
-                    else:
-                        lo = mid + 1
-                right = lo
-            else:
-                while right < n and not (query < ct[right]):
-                    right += 1
-            j = right - 1  # clipped to [0, n - 2]
-            if j < 0:
-                j = 0
-            if j > n - 2:
-                j = n - 2
-            span = ct[j + 1] - ct[j]
-            w = (query - ct[j]) / span if span > 0.0 else 0.0
-            # np.clip(w, 0, 1) as numpy's clip loop: max then min, each keeping a NaN and
-            # taking the bound on a tie (so -0.0 becomes 0.0)
-            if not np.isnan(w):
-                w = w if w > 0.0 else 0.0
-                w = w if w < 1.0 else 1.0
-            v0 = values[j, 0]
-            v1 = values[j, 1]
-            v2 = values[j, 2]
-            r0 = xk[k, 0] - (v0 + (values[j + 1, 0] - v0) * w)
-            r1 = xk[k, 1] - (v1 + (values[j + 1, 1] - v1) * w)
-            r2 = xk[k, 2] - (v2 + (values[j + 1, 2] - v2) * w)
-            scratch[3 * k] = r0 * r0
-            scratch[3 * k + 1] = r1 * r1
-            scratch[3 * k + 2] = r2 * r2
-            e = decay[k]
-            p0 += r0 * e
-            p1 += r1 * e
-            p2 += r2 * e
-        sq = 0.0 + _pairwise(scratch, 3 * size, stack, partial)
-        if norm > 0.0:
-            sq = sq - (((0.0 + p0 * p0) + p1 * p1) + p2 * p2) / norm
-        cost[row, cols[c]] = sq / size
+    for i in rows:
+        norm = norms[i]
+        for col in range(cells.shape[1]):
+            if not cells[i, col]:
+                continue
+            d = dead[i, col]
+            p0 = 0.0
+            p1 = 0.0
+            p2 = 0.0
+            right = 0  # searchsorted(ct, query, side="right"): the queries only grow with k
+            for k in range(size):
+                query = tk[k] - d
+                if k == 0:
+                    a = 0
+                    b = n
+                    while a < b:
+                        mid = (a + b) >> 1
+                        if query < ring_t[lo + mid]:
+                            b = mid
+                        else:
+                            a = mid + 1
+                    right = a
+                else:
+                    while right < n and not (query < ring_t[lo + right]):
+                        right += 1
+                j = right - 1  # clipped to [0, n - 2]
+                if j < 0:
+                    j = 0
+                if j > n - 2:
+                    j = n - 2
+                t0 = ring_t[lo + j]
+                span = ring_t[lo + j + 1] - t0
+                w = (query - t0) / span if span > 0.0 else 0.0
+                # np.clip(w, 0, 1) as numpy's clip loop: max then min, each keeping a NaN
+                # and taking the bound on a tie (so -0.0 becomes 0.0)
+                if not np.isnan(w):
+                    w = w if w > 0.0 else 0.0
+                    w = w if w < 1.0 else 1.0
+                m = lo + j
+                v0 = ring_f[i, m, 0]
+                v1 = ring_f[i, m, 1]
+                v2 = ring_f[i, m, 2]
+                r0 = xk[k, 0] - (v0 + (ring_f[i, m + 1, 0] - v0) * w)
+                r1 = xk[k, 1] - (v1 + (ring_f[i, m + 1, 1] - v1) * w)
+                r2 = xk[k, 2] - (v2 + (ring_f[i, m + 1, 2] - v2) * w)
+                scratch[3 * k] = r0 * r0
+                scratch[3 * k + 1] = r1 * r1
+                scratch[3 * k + 2] = r2 * r2
+                e = decays[i, k]
+                p0 += r0 * e
+                p1 += r1 * e
+                p2 += r2 * e
+            sq = 0.0 + _pairwise(scratch, 3 * size, stack, partial)
+            if norm > 0.0:
+                sq = sq - (((0.0 + p0 * p0) + p1 * p1) + p2 * p2) / norm
+            cost[i, col] = sq / size
 
 
 @njit(cache=True)

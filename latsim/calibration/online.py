@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass
 from itertools import islice
 from typing import Final
@@ -188,6 +189,12 @@ class OnlineLatencyEstimator:
         p = self.params
         self._lags = np.arange(p.min_lag_s, p.max_lag_s + p.lag_step_s / 2, p.lag_step_s)
         self._taus = p.time_constants_s
+        # the grid's dead times D = L - T, which are >= 0, and its coarse cells
+        self._dead = self._lags[None, :] - self._taus[:, None]
+        self._dead_ok = self._dead >= -_EPS
+        self._coarse = np.zeros_like(self._dead_ok)
+        self._coarse[::_COARSE_TAU, ::_COARSE_LAG] = True
+        self._coarse[-1, ::_COARSE_LAG] = True
         self._cmd_t: deque[float] = deque()
         # the kept commands (time, position, and through a first-order lag of every searched
         # time constant) are rows lo:hi of growing arrays, in step with _cmd_t: a fit reads
@@ -301,7 +308,7 @@ class OnlineLatencyEstimator:
                 if fit.accepted:
                     self.accepted_fits += 1
                     self._accepted.append(fit.lag_s)
-                    self._estimate = float(np.median(np.fromiter(self._accepted, float)))
+                    self._estimate = _median(self._accepted)
 
     @property
     def _cmd_f(self) -> list[FloatArray]:
@@ -434,22 +441,19 @@ class OnlineLatencyEstimator:
         tk = fb_t[start:]
         xk = np.array(list(islice(self._fb_x, start, None)), dtype=np.float64)
         lo, hi = self._lo, self._hi
-        ct, cx = self._ring_t[lo:hi], self._ring_x[lo:hi]
-        filtered = self._ring_f[:, lo:hi]  # (n_tau, n_cmd, 3)
-        taus, lags = self._taus, self._lags
+        ring_t, ring_f = self._ring_t, self._ring_f
+        ct, cx = ring_t[lo:hi], self._ring_x[lo:hi]
+        taus, lags, dead = self._taus, self._lags, self._dead
         # a cell (T, L) of the grid has dead time D = L - T >= 0 and a shifted window that
         # starts after the first command kept (else the command before it is unknown)
-        dead = lags[None, :] - taus[:, None]
-        valid = (dead >= -_EPS) & (tk[0] - dead >= ct[0])
+        valid = self._dead_ok & (tk[0] - dead >= ct[0])
         usable = valid.any(axis=0)
         if int(usable.sum()) < 3:
             return LagFit(t_end, math.nan, math.nan, 0.0, False, "too-few-samples")
         cost = np.full(dead.shape, math.inf)
+        decays = _Decays(tk, taus.size)
         # coarse to fine: every COARSE-th cell, then the fine cells around the coarse best
-        coarse = np.zeros_like(valid)
-        coarse[::_COARSE_TAU, ::_COARSE_LAG] = True
-        coarse[-1, ::_COARSE_LAG] = True
-        _fill_cost(cost, valid & coarse, ct, filtered, tk, xk, taus, dead)
+        _fill_cost(cost, valid & self._coarse, ring_t, ring_f, lo, hi, tk, xk, taus, dead, decays)
         if np.isfinite(cost).any():
             row, col = (int(v) for v in np.unravel_index(int(np.argmin(cost)), cost.shape))
             near = np.zeros_like(valid)
@@ -459,11 +463,12 @@ class OnlineLatencyEstimator:
             ] = True
         else:  # the few valid cells all lie between the coarse ones
             near = valid
-        _fill_cost(cost, valid & near & ~np.isfinite(cost), ct, filtered, tk, xk, taus, dead)
+        fine = valid & near & ~np.isfinite(cost)
+        _fill_cost(cost, fine, ring_t, ring_f, lo, hi, tk, xk, taus, dead, decays)
         i_tau, best = (int(v) for v in np.unravel_index(int(np.argmin(cost)), cost.shape))
         lag, tau, i_model = _refine(cost, lags, taus, i_tau)
         grid_tau = float(taus[i_model])
-        model = _model(ct, filtered[i_model], tk, xk, grid_tau, max(lag - grid_tau, 0.0))
+        model = _model(ct, ring_f[i_model, lo:hi], tk, xk, grid_tau, max(lag - grid_tau, 0.0))
         residual = float(np.sqrt(((xk - model) ** 2).sum(axis=1).mean()))
         spread = float(np.sqrt(((model - model.mean(axis=0)) ** 2).sum(axis=1).mean()))
         # the commanded path over the shifted window, command samples included
@@ -500,6 +505,20 @@ _COARSE_TAU: Final[int] = 2
 """Time-constant grid steps between the cells of the coarse search."""
 _COARSE_LAG: Final[int] = 3
 """Lag grid steps between the cells of the coarse search."""
+
+
+def _median(values: Iterable[float]) -> float:
+    """``float(np.median(values))`` of a few floats, bit for bit, without numpy's per-call
+    work: the middle one, or the mean of the two middle ones, summed as numpy's ``mean``
+    sums (from -0.0 after its initial 0.0); NaN if any is NaN."""
+    ordered = sorted(values)
+    n = len(ordered)
+    if n == 0 or any(v != v for v in ordered):
+        return math.nan
+    half = n // 2
+    if n % 2:
+        return (0.0 + (-0.0 + ordered[half])) / 1
+    return (0.0 + ((-0.0 + ordered[half - 1]) + ordered[half])) / 2
 
 
 def _parabola(c0: float, c1: float, c2: float) -> tuple[float, float]:
@@ -562,29 +581,51 @@ def _decay(tk: FloatArray, tau: float) -> FloatArray:
     return out
 
 
+class _Decays:
+    """The initial offset's decay per time-constant row of one fit window and its squared
+    norm, each computed once (by :func:`_decay`'s numpy expression, the norm by BLAS, as
+    the numpy code does per row) and kept in a table for the kernel."""
+
+    def __init__(self, tk: FloatArray, n_tau: int) -> None:
+        self._since = -(tk - tk[0])
+        self.table = np.zeros((n_tau, tk.size))
+        self.norms = np.zeros(n_tau)
+        self._done = np.zeros(n_tau, dtype=np.bool_)
+
+    def fill(self, rows: npt.NDArray[np.intp], taus: FloatArray) -> None:
+        """Compute the rows *rows* not yet computed."""
+        for i in rows[~self._done[rows]]:
+            tau = float(taus[i])
+            if tau > 0.0:  # else none: zeros, norm 0
+                decay = np.exp(self._since / tau)
+                self.norms[i] = float(decay @ decay)
+                self.table[i] = decay
+            self._done[i] = True
+
+
 def _fill_cost(
     cost: FloatArray,
     cells: npt.NDArray[np.bool_],
-    ct: FloatArray,
-    filtered: FloatArray,
+    ring_t: FloatArray,
+    ring_f: FloatArray,
+    lo: int,
+    hi: int,
     tk: FloatArray,
     xk: FloatArray,
     taus: FloatArray,
     dead: FloatArray,
+    decays: _Decays,
 ) -> None:
     """Mean squared residual of the first-order-plus-dead-time model in every chosen cell
     of the (T, L) grid, with the lag's unknown state at the window start fitted per axis as
-    a decaying offset (least squares, closed form). The cells of a row are costed by the
-    compiled kernel (:func:`latsim.calibration._online_kernel.row_cost`, bit-identical to
-    :func:`_fill_cost_numpy`); ``decay @ decay`` stays numpy's (BLAS)."""
-    from latsim.calibration._online_kernel import row_cost  # numba: not at import
+    a decaying offset (least squares, closed form): the compiled kernel
+    (:func:`latsim.calibration._online_kernel.grid_cost`, bit-identical to
+    :func:`_fill_cost_numpy` on ``ring_t[lo:hi]`` and ``ring_f[:, lo:hi]``)."""
+    from latsim.calibration._online_kernel import grid_cost  # numba: not at import
 
-    scratch = np.empty(3 * tk.size)
-    for i in np.flatnonzero(cells.any(axis=1)):
-        cols = np.flatnonzero(cells[i])
-        decay = _decay(tk, float(taus[i]))
-        norm = float(decay @ decay)
-        row_cost(cost, int(i), cols, dead[i, cols], ct, filtered[i], tk, xk, decay, norm, scratch)
+    rows = np.flatnonzero(cells.any(axis=1))
+    decays.fill(rows, taus)
+    grid_cost(cost, cells, rows, ring_t, ring_f, lo, hi, tk, xk, dead, decays.table, decays.norms)
 
 
 def _fill_cost_numpy(

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from latsim.calibration import _online_kernel
-from latsim.calibration.online import _fill_cost, _fill_cost_numpy
+from latsim.calibration.online import _Decays, _fill_cost, _fill_cost_numpy, _median
 
 
 def _window(
@@ -47,9 +47,17 @@ def test_kernel_costs_are_the_numpy_costs_bit_for_bit(
     seed: int, n_cmd: int, n_fb: int, n_tau: int, n_lag: int, repeats: bool
 ) -> None:
     ct, filtered, tk, xk, taus, dead, cells = _window(seed, n_cmd, n_fb, n_tau, n_lag, repeats)
+    # the commands as the estimator keeps them: rows lo:hi of longer arrays
+    lo = seed % 7
+    ring_t = np.concatenate([np.full(lo, -1.0), ct, np.full(3, 9.0)])
+    ring_f = np.concatenate([np.zeros((n_tau, lo, 3)), filtered, np.ones((n_tau, 3, 3))], axis=1)
     fast = np.full(dead.shape, np.inf)
     slow = fast.copy()
-    _fill_cost(fast, cells, ct, filtered, tk, xk, taus, dead)
+    # in two calls sharing the decays, as the fit's coarse and fine passes
+    first = cells & (np.arange(n_lag)[None, :] % 3 == 0)
+    decays = _Decays(tk, n_tau)
+    for part in (first, cells & ~first):
+        _fill_cost(fast, part, ring_t, ring_f, lo, lo + n_cmd, tk, xk, taus, dead, decays)
     _fill_cost_numpy(slow, cells, ct, filtered, tk, xk, taus, dead)
     assert fast.tobytes() == slow.tobytes()
 
@@ -74,3 +82,22 @@ def test_pairwise_sum_keeps_numpys_order_on_a_cancelling_run() -> None:
     got = _online_kernel._pairwise(a, a.size, stack, partial)
     assert got == float(np.add.reduce(a))
     assert got != float(sum(a.tolist()))
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(
+        st.one_of(
+            st.floats(allow_nan=False, allow_infinity=False),
+            st.sampled_from([0.0, -0.0, 0.225, 0.3, -1e-300]),
+        ),
+        min_size=1,
+        max_size=7,
+    )
+)
+def test_median_is_numpys_bit_for_bit(values: list[float]) -> None:
+    assert _median(values).hex() == float(np.median(np.array(values))).hex()
+
+
+def test_median_of_a_nan_is_nan() -> None:
+    assert np.isnan(_median([0.1, float("nan"), 0.2]))
