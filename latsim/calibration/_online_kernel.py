@@ -250,3 +250,163 @@ def filter_commands(
             for i in range(n_tau):
                 for ax in range(3):
                     ring_f[i, r, ax] = ring_x[r, ax] if zero_tau[i] else ring_f[i, r - 1, ax]
+
+
+@njit(cache=True)
+def interpolate(
+    out: Floats,
+    ring_t: Floats,
+    ring_f: Floats,
+    row: int,
+    lo: int,
+    hi: int,
+    tk: Floats,
+    dead: float,
+) -> None:  # pragma: no cover - compiled
+    """``out = _interp(ring_t[lo:hi], ring_f[row, lo:hi], tk - dead)``: the lag's output
+    at the window's times (linear between commands, clamped at both ends), as
+    :func:`grid_cost` computes it."""
+    n = hi - lo
+    right = 0
+    for k in range(tk.size):
+        query = tk[k] - dead
+        if k == 0:
+            a = 0
+            b = n
+            while a < b:
+                mid = (a + b) >> 1
+                if query < ring_t[lo + mid]:
+                    b = mid
+                else:
+                    a = mid + 1
+            right = a
+        else:
+            while right < n and not (query < ring_t[lo + right]):
+                right += 1
+        j = right - 1
+        if j < 0:
+            j = 0
+        if j > n - 2:
+            j = n - 2
+        t0 = ring_t[lo + j]
+        span = ring_t[lo + j + 1] - t0
+        w = (query - t0) / span if span > 0.0 else 0.0
+        if not np.isnan(w):
+            w = w if w > 0.0 else 0.0
+            w = w if w < 1.0 else 1.0
+        m = lo + j
+        for ax in range(3):
+            v0 = ring_f[row, m, ax]
+            out[k, ax] = v0 + (ring_f[row, m + 1, ax] - v0) * w
+
+
+@njit(cache=True)
+def _np_interp(x: float, ring_t: Floats, ring_x: Floats, lo: int, hi: int, ax: int) -> float:
+    # pragma: no cover - compiled
+    """``np.interp(x, ring_t[lo:hi], ring_x[lo:hi, ax])`` as numpy computes it (its search
+    finds the last sample at or before *x*; exact at a sample; the slope between the two
+    samples around *x*, tried from the right end if the left gives NaN)."""
+    n = hi - lo
+    if x > ring_t[hi - 1]:
+        return float(ring_x[hi - 1, ax])
+    if x < ring_t[lo]:
+        return float(ring_x[lo, ax])
+    a = 0
+    b = n
+    while a < b:
+        mid = (a + b) >> 1
+        if x >= ring_t[lo + mid]:
+            a = mid + 1
+        else:
+            b = mid
+    j = a - 1
+    if j == n - 1:
+        return float(ring_x[lo + j, ax])
+    t0 = ring_t[lo + j]
+    if t0 == x:
+        return float(ring_x[lo + j, ax])
+    y0 = ring_x[lo + j, ax]
+    y1 = ring_x[lo + j + 1, ax]
+    t1 = ring_t[lo + j + 1]
+    slope = (y1 - y0) / (t1 - t0)
+    value = slope * (x - t0) + y0
+    if np.isnan(value):
+        value = slope * (x - t1) + y1
+        if np.isnan(value) and y0 == y1:
+            value = y0
+    return float(value)
+
+
+@njit(cache=True)
+def summary(
+    xk: Floats,
+    model: Floats,
+    ring_t: Floats,
+    ring_x: Floats,
+    lo: int,
+    hi: int,
+    start: float,
+    stop: float,
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """The fit's residual, spread and commanded path, as the numpy code computes them:
+
+    - ``sqrt(((xk - model) ** 2).sum(axis=1).mean())`` (three squares summed in order, their
+      mean over the window summed pairwise);
+    - ``sqrt(((model - model.mean(axis=0)) ** 2).sum(axis=1).mean())`` (numpy's mean along
+      the first axis of a C array sums in order, not pairwise);
+    - the length of the polyline from ``np.interp(start)`` through the commands strictly
+      between *start* and *stop* to ``np.interp(stop)``: ``np.linalg.norm(np.diff(p,
+      axis=0), axis=1).sum()``.
+    """
+    size = xk.shape[0]
+    n = hi - lo
+    depth = 2
+    while (1 << depth) < size + n + 2:
+        depth += 1
+    stack = np.empty((depth + 2, 3), np.int64)
+    partial = np.empty(depth + 2)
+    run = np.empty(max(size, n + 1))
+    for k in range(size):
+        d0 = xk[k, 0] - model[k, 0]
+        d1 = xk[k, 1] - model[k, 1]
+        d2 = xk[k, 2] - model[k, 2]
+        run[k] = ((0.0 + d0 * d0) + d1 * d1) + d2 * d2
+    residual = np.sqrt((0.0 + _pairwise(run, size, stack, partial)) / size)
+    m0 = 0.0
+    m1 = 0.0
+    m2 = 0.0
+    for k in range(size):
+        m0 += model[k, 0]
+        m1 += model[k, 1]
+        m2 += model[k, 2]
+    m0 = m0 / size
+    m1 = m1 / size
+    m2 = m2 / size
+    for k in range(size):
+        d0 = model[k, 0] - m0
+        d1 = model[k, 1] - m1
+        d2 = model[k, 2] - m2
+        run[k] = ((0.0 + d0 * d0) + d1 * d1) + d2 * d2
+    spread = np.sqrt((0.0 + _pairwise(run, size, stack, partial)) / size)
+    p0 = _np_interp(start, ring_t, ring_x, lo, hi, 0)
+    p1 = _np_interp(start, ring_t, ring_x, lo, hi, 1)
+    p2 = _np_interp(start, ring_t, ring_x, lo, hi, 2)
+    segments = 0
+    for r in range(lo, hi):
+        t = ring_t[r]
+        if t > start and t < stop:
+            d0 = ring_x[r, 0] - p0
+            d1 = ring_x[r, 1] - p1
+            d2 = ring_x[r, 2] - p2
+            run[segments] = np.sqrt(((0.0 + d0 * d0) + d1 * d1) + d2 * d2)
+            segments += 1
+            p0 = ring_x[r, 0]
+            p1 = ring_x[r, 1]
+            p2 = ring_x[r, 2]
+    d0 = _np_interp(stop, ring_t, ring_x, lo, hi, 0) - p0
+    d1 = _np_interp(stop, ring_t, ring_x, lo, hi, 1) - p1
+    d2 = _np_interp(stop, ring_t, ring_x, lo, hi, 2) - p2
+    run[segments] = np.sqrt(((0.0 + d0 * d0) + d1 * d1) + d2 * d2)
+    segments += 1
+    path = 0.0 + _pairwise(run, segments, stack, partial)
+    return residual, spread, path

@@ -442,7 +442,7 @@ class OnlineLatencyEstimator:
         xk = np.array(list(islice(self._fb_x, start, None)), dtype=np.float64)
         lo, hi = self._lo, self._hi
         ring_t, ring_f = self._ring_t, self._ring_f
-        ct, cx = ring_t[lo:hi], self._ring_x[lo:hi]
+        ct = ring_t[lo:hi]
         taus, lags, dead = self._taus, self._lags, self._dead
         # a cell (T, L) of the grid has dead time D = L - T >= 0 and a shifted window that
         # starts after the first command kept (else the command before it is unknown)
@@ -468,20 +468,23 @@ class OnlineLatencyEstimator:
         i_tau, best = (int(v) for v in np.unravel_index(int(np.argmin(cost)), cost.shape))
         lag, tau, i_model = _refine(cost, lags, taus, i_tau)
         grid_tau = float(taus[i_model])
-        model = _model(ct, ring_f[i_model, lo:hi], tk, xk, grid_tau, max(lag - grid_tau, 0.0))
-        residual = float(np.sqrt(((xk - model) ** 2).sum(axis=1).mean()))
-        spread = float(np.sqrt(((model - model.mean(axis=0)) ** 2).sum(axis=1).mean()))
+        dead_model = max(lag - grid_tau, 0.0)
         # the commanded path over the shifted window, command samples included
-        lo, hi = tk[0] - lag, tk[-1] - lag
-        inside = (ct > lo) & (ct < hi)
-        path_points = np.vstack(
-            [
-                [np.interp(lo, ct, cx[:, a]) for a in range(3)],
-                cx[inside],
-                [np.interp(hi, ct, cx[:, a]) for a in range(3)],
-            ]
+        path_from, path_to = float(tk[0] - lag), float(tk[-1] - lag)
+        residual, spread, path = _summary(
+            ring_t,
+            ring_f,
+            self._ring_x,
+            lo,
+            hi,
+            i_model,
+            tk,
+            xk,
+            grid_tau,
+            dead_model,
+            path_from,
+            path_to,
         )
-        path = float(np.linalg.norm(np.diff(path_points, axis=0), axis=1).sum())
         relative = residual / spread if spread > _EPS else math.inf
         first, last = int(np.argmax(usable)), int(usable.size - 1 - np.argmax(usable[::-1]))
         if path < p.min_speed_m_per_s * p.window_s:
@@ -664,6 +667,62 @@ def _model(
     if norm > 0.0:
         model = model + np.outer(decay, decay @ (xk - model) / norm)
     return model
+
+
+def _summary(
+    ring_t: FloatArray,
+    ring_f: FloatArray,
+    ring_x: FloatArray,
+    lo: int,
+    hi: int,
+    row: int,
+    tk: FloatArray,
+    xk: FloatArray,
+    tau: float,
+    dead: float,
+    start: float,
+    stop: float,
+) -> tuple[float, float, float]:
+    """The fitted model's RMS residual, the RMS spread of the model and the commanded path
+    from *start* to *stop* (the fit's gates), bit-identical to :func:`_summary_numpy` on
+    ``ring_t[lo:hi]``, ``ring_f[row, lo:hi]`` and ``ring_x[lo:hi]``: the interpolation and
+    the sums in compiled kernels, the decaying offset's ``exp`` and BLAS products numpy's."""
+    from latsim.calibration import _online_kernel as kernel  # numba: not at import
+
+    model = np.empty((tk.size, 3))
+    kernel.interpolate(model, ring_t, ring_f, row, lo, hi, tk, dead)
+    decay = _decay(tk, tau)
+    norm = float(decay @ decay)
+    if norm > 0.0:
+        model = model + np.outer(decay, decay @ (xk - model) / norm)
+    return kernel.summary(xk, model, ring_t, ring_x, lo, hi, start, stop)
+
+
+def _summary_numpy(
+    ct: FloatArray,
+    filtered: FloatArray,
+    cx: FloatArray,
+    tk: FloatArray,
+    xk: FloatArray,
+    tau: float,
+    dead: float,
+    start: float,
+    stop: float,
+) -> tuple[float, float, float]:
+    """:func:`_summary` in numpy: the code the kernels replaced, kept as their oracle."""
+    model = _model(ct, filtered, tk, xk, tau, dead)
+    residual = float(np.sqrt(((xk - model) ** 2).sum(axis=1).mean()))
+    spread = float(np.sqrt(((model - model.mean(axis=0)) ** 2).sum(axis=1).mean()))
+    inside = (ct > start) & (ct < stop)
+    path_points = np.vstack(
+        [
+            [np.interp(start, ct, cx[:, a]) for a in range(3)],
+            cx[inside],
+            [np.interp(stop, ct, cx[:, a]) for a in range(3)],
+        ]
+    )
+    path = float(np.linalg.norm(np.diff(path_points, axis=0), axis=1).sum())
+    return residual, spread, path
 
 
 _compiled = False

@@ -12,7 +12,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from latsim.calibration import _online_kernel
-from latsim.calibration.online import _Decays, _fill_cost, _fill_cost_numpy, _median
+from latsim.calibration.online import (
+    _Decays,
+    _fill_cost,
+    _fill_cost_numpy,
+    _median,
+    _summary,
+    _summary_numpy,
+)
 
 
 def _window(
@@ -101,3 +108,35 @@ def test_median_is_numpys_bit_for_bit(values: list[float]) -> None:
 
 def test_median_of_a_nan_is_nan() -> None:
     assert np.isnan(_median([0.1, float("nan"), 0.2]))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.integers(2, 300),
+    st.integers(1, 400),
+    st.booleans(),
+    st.sampled_from([0.0, 0.02, 0.3]),
+    st.floats(-0.5, 4.0),
+    st.sampled_from(["inside", "sample", "outside"]),
+)
+def test_summary_is_the_numpy_summary_bit_for_bit(
+    seed: int, n_cmd: int, n_fb: int, repeats: bool, tau: float, dead: float, ends: str
+) -> None:
+    ct, filtered, tk, xk, _, _, _ = _window(seed, n_cmd, n_fb, 1, 1, repeats)
+    rng = np.random.default_rng(seed + 1)
+    cx = rng.normal(size=(n_cmd, 3)) * float(rng.choice([1e-3, 1.0]))
+    if ends == "inside":
+        start, stop = sorted(rng.uniform(ct[0], ct[-1], 2).tolist())
+    elif ends == "sample":  # exactly on command times (numpy's exact branch)
+        start, stop = float(ct[n_cmd // 3]), float(ct[-1])
+    else:
+        start, stop = float(ct[0] - 1.0), float(ct[-1] + 1.0)
+    lo = seed % 5
+    ring_t = np.concatenate([np.full(lo, -1.0), ct, np.full(2, 9.0)])
+    ring_x = np.concatenate([np.zeros((lo, 3)), cx, np.ones((2, 3))])
+    ring_f = np.concatenate([np.zeros((1, lo, 3)), filtered, np.ones((1, 2, 3))], axis=1)
+    dead = max(dead, 0.0)  # as the fit passes it
+    fast = _summary(ring_t, ring_f, ring_x, lo, lo + n_cmd, 0, tk, xk, tau, dead, start, stop)
+    slow = _summary_numpy(ct, filtered[0], cx, tk, xk, tau, dead, start, stop)
+    assert [v.hex() for v in fast] == [v.hex() for v in slow]
