@@ -596,14 +596,17 @@ class _Decays:
         self._done = np.zeros(n_tau, dtype=np.bool_)
 
     def fill(self, rows: npt.NDArray[np.intp], taus: FloatArray) -> None:
-        """Compute the rows *rows* not yet computed."""
-        for i in rows[~self._done[rows]]:
-            tau = float(taus[i])
-            if tau > 0.0:  # else none: zeros, norm 0
-                decay = np.exp(self._since / tau)
+        """Compute the rows *rows* not yet computed (numpy's ``exp`` and ``/`` are element
+        by element, so one call on the rows gives each row's values; the norms per row)."""
+        new = rows[~self._done[rows]]
+        self._done[new] = True
+        new = new[taus[new] > 0.0]  # the others have none: zeros, norm 0
+        if new.size:
+            table = self.table
+            table[new] = np.exp(self._since[None, :] / taus[new][:, None])
+            for i in new:
+                decay = table[i]
                 self.norms[i] = float(decay @ decay)
-                self.table[i] = decay
-            self._done[i] = True
 
 
 def _fill_cost(

@@ -96,18 +96,21 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         if buffer is None:
             return None, CommandReason.NO_CHUNK, None
         goal = self.estimator.estimate_s
-        at = self._delta_at
-        step = 0.0 if at == _NEVER else self.max_delta_rate * (now - at)
-        self._delta_at = now
         current = self._delta_now
-        # min(max(goal - current, -step), step) by comparisons (the same picks, signed
-        # zeros included: max and min keep their first argument on a tie)
-        change = goal - current
-        if -step > change:
-            change = -step
-        if step < change:
-            change = step
-        self._delta_now = current = current + change
+        if goal != current:
+            at = self._delta_at
+            step = 0.0 if at == _NEVER else self.max_delta_rate * (now - at)
+            # min(max(goal - current, -step), step) by comparisons (the same picks, signed
+            # zeros included: max and min keep their first argument on a tie)
+            change = goal - current
+            if -step > change:
+                change = -step
+            if step < change:
+                change = step
+            self._delta_now = current = current + change
+        elif current == 0.0:  # caught up: the step is + 0.0, which only turns -0.0 into 0.0
+            self._delta_now = current = current + 0.0
+        self._delta_at = now
         # a sample time never goes back, even if delta shrinks faster than time passes
         tau = now + current
         if tau < self._last_tau:
