@@ -41,6 +41,13 @@ A fit is *accepted* only when it is informative and the robot follows its comman
 - **interior minimum**: the best lag is not at the end of the search range and the best
   time constant not at its largest (the model cannot explain the motion inside the grid).
 
+The fit's arithmetic runs in compiled kernels (:mod:`latsim.calibration._online_kernel`,
+numba, cached on disk; :func:`compile_kernels` before forking workers, and once when the
+first estimator of a process is made), bit-identical to the numpy code they replaced, which
+is kept as their oracle (``_fill_cost_numpy``, ``_summary_numpy``): the per-fit numpy rows
+took about 5 ms and a megabyte of temporaries, which pushed an executor's per-cycle data out
+of the cache. The commands are kept in growing arrays that a fit reads as views.
+
 The current estimate is the median of the last ``history`` accepted fits (one outlier
 among them moves it not at all), and the prior (the offline value) until the first fit is
 accepted. The estimator reads no clock: every time comes in with its sample, and times of
