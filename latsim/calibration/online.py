@@ -41,6 +41,13 @@ A fit is *accepted* only when it is informative and the robot follows its comman
 - **interior minimum**: the best lag is not at the end of the search range and the best
   time constant not at its largest (the model cannot explain the motion inside the grid).
 
+The fit's arithmetic runs in compiled kernels (:mod:`latsim.calibration._online_kernel`,
+numba, cached on disk; :func:`compile_kernels` before forking workers, and once when the
+first estimator of a process is made), bit-identical to the numpy code they replaced, which
+is kept as their oracle (``_fill_cost_numpy``, ``_summary_numpy``): the per-fit numpy rows
+took about 5 ms and a megabyte of temporaries, which pushed an executor's per-cycle data out
+of the cache. The commands are kept in growing arrays that a fit reads as views.
+
 The current estimate is the median of the last ``history`` accepted fits (one outlier
 among them moves it not at all), and the prior (the offline value) until the first fit is
 accepted. The estimator reads no clock: every time comes in with its sample, and times of
@@ -51,7 +58,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass
+from itertools import islice
 from typing import Final
 
 import numpy as np
@@ -187,19 +196,32 @@ class OnlineLatencyEstimator:
         p = self.params
         self._lags = np.arange(p.min_lag_s, p.max_lag_s + p.lag_step_s / 2, p.lag_step_s)
         self._taus = p.time_constants_s
+        # the grid's dead times D = L - T, which are >= 0, and its coarse cells
+        self._dead = self._lags[None, :] - self._taus[:, None]
+        self._dead_ok = self._dead >= -_EPS
+        self._coarse = np.zeros_like(self._dead_ok)
+        self._coarse[::_COARSE_TAU, ::_COARSE_LAG] = True
+        self._coarse[-1, ::_COARSE_LAG] = True
         self._cmd_t: deque[float] = deque()
-        self._cmd_x: deque[tuple[float, float, float]] = deque()
-        # the commands through a first-order lag of every searched time constant, kept in
-        # step with them. Commands wait in _incoming (checked, in order) until a fit is due
-        # or too many wait: the per-command path is one append, the history and the
-        # filters are brought up to date once per fit, command by command as before
-        self._cmd_f: deque[FloatArray] = deque()
+        # the kept commands (time, position, and through a first-order lag of every searched
+        # time constant) are rows lo:hi of growing arrays, in step with _cmd_t: a fit reads
+        # them as views, with nothing to convert or stack. Commands wait in _incoming
+        # (checked, in order) until a fit is due or too many wait: the per-command path is
+        # one append, the history and the filters are brought up to date once per fit,
+        # command by command as before (the filter in a compiled kernel)
+        self._ring_t = np.empty(_RING_START)
+        self._ring_x = np.empty((_RING_START, 3))
+        self._ring_f = np.empty((self._taus.size, _RING_START, 3))
+        self._lo = 0
+        self._hi = 0
         self._incoming: list[tuple[float, tuple[float, float, float] | FloatArray]] = []
         self._last_cmd_t = -math.inf
-        self._cmd_state: FloatArray | None = None
-        self._cmd_prev_t = -math.inf
-        self._cmd_prev_x: FloatArray = np.zeros(3)
-        self._coefficients: dict[float, tuple[FloatArray, FloatArray, FloatArray]] = {}
+        self._filtered_any = False
+        self._prev_t = -math.inf
+        self._zero_tau = self._taus == 0.0
+        # filter coefficients (a, 1 - a, c) by step length: rows of a table the kernel reads
+        self._coefficient_rows: dict[float, int] = {}
+        self._coefficient_table = np.empty((_COEFFICIENTS_KEPT, 3, self._taus.size))
         self._fb_t: deque[float] = deque()
         self._fb_x: deque[tuple[float, float, float]] = deque()
         self._last_fb_t = -math.inf
@@ -210,6 +232,8 @@ class OnlineLatencyEstimator:
         """The last :data:`FITS_KEPT` fits attempted, oldest first (diagnostics)."""
         self.accepted_fits = 0
         """How many fits have been accepted so far."""
+        if not _compiled:
+            compile_kernels()
 
     @property
     def estimate_s(self) -> float:
@@ -291,75 +315,123 @@ class OnlineLatencyEstimator:
                 if fit.accepted:
                     self.accepted_fits += 1
                     self._accepted.append(fit.lag_s)
-                    self._estimate = float(np.median(np.fromiter(self._accepted, float)))
+                    self._estimate = _median(self._accepted)
+
+    @property
+    def _cmd_f(self) -> list[FloatArray]:
+        """The kept commands through the filters, one ``(n_tau, 3)`` array per command
+        (diagnostics and tests; the fit reads the arrays)."""
+        return [self._ring_f[:, r, :] for r in range(self._lo, self._hi)]
 
     def _take_commands(self) -> None:
         """Move the waiting commands into the history and through the filters, one by one
         in order (the history dropping what is older than ``keep_s`` after each, as it
         did when each command was taken as it came), and keep the filtered history in step
-        with the kept commands."""
-        times, values = self._cmd_t, self._cmd_x
+        with the kept commands. A non-finite array command raises after the ones before it
+        have been taken in."""
+        incoming = self._incoming
+        self._make_room(len(incoming))
+        times, ring_t, ring_x = self._cmd_t, self._ring_t, self._ring_x
         keep = self.params.keep_s
-        for t, position in self._incoming:
-            if isinstance(position, tuple):
-                point = position
-            else:  # an array of add_command_array
-                x, y, z = position[:3].tolist()
-                if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-                    self._incoming.clear()
-                    raise DataError(
-                        f"OnlineLatencyEstimator.add_command_array: position must be "
-                        f"finite, got {position!r} at t = {t!r} s"
-                    )
-                point = (x, y, z)
-            times.append(t)
-            values.append(point)
-            horizon = t - keep
-            while len(times) > 2 and times[1] < horizon:
-                times.popleft()
-                values.popleft()
-            self._filter_command(t, point)
-        self._incoming.clear()
-        filtered, kept = self._cmd_f, len(times)
-        while len(filtered) > kept:
-            filtered.popleft()
+        rows, table = self._coefficient_rows, self._coefficient_table
+        lo = self._lo
+        r = first = self._hi
+        prev = self._prev_t
+        which: list[int] = []  # per command, its coefficient row (-1: a step h <= 0)
+        try:
+            for t, position in incoming:
+                if isinstance(position, tuple):
+                    point = position
+                else:  # an array of add_command_array
+                    x, y, z = position[:3].tolist()
+                    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+                        raise DataError(
+                            f"OnlineLatencyEstimator.add_command_array: position must be "
+                            f"finite, got {position!r} at t = {t!r} s"
+                        )
+                    point = (x, y, z)
+                h = t - prev  # inf for the very first command, which has no step
+                if h > 0.0 and h not in rows and prev > -math.inf:
+                    if len(rows) >= _COEFFICIENTS_KEPT:  # the table is full: filter what
+                        self._filter(first, r, which)  # has its rows, then start afresh
+                        first, which = r, []
+                        rows.clear()
+                    row = len(rows)
+                    table[row] = self._coefficients_for(h)
+                    rows[h] = row
+                which.append(rows[h] if h > 0.0 and prev > -math.inf else -1)
+                ring_t[r] = t
+                ring_x[r] = point
+                r += 1
+                prev = t
+                times.append(t)
+                horizon = t - keep
+                while len(times) > 2 and times[1] < horizon:
+                    times.popleft()
+                    lo += 1
+        finally:
+            incoming.clear()
+            self._filter(first, r, which)
+            self._lo, self._hi, self._prev_t = lo, r, prev
 
-    def _filter_command(self, t: float, x: tuple[float, float, float]) -> None:
-        """Advance the command's first-order lags (one per time constant) to the command
-        at *t*: the command is linear between its samples, so the update is exact,
-        ``y <- a y + (1 - a) u0 + (1 - T (1 - a) / h) (u1 - u0)`` with ``a = exp(-h / T)``
-        (``y = u1`` for ``T = 0``; ``y`` unchanged for ``h = 0``)."""
-        u1 = np.array(x)
-        state = self._cmd_state
-        if state is None:
-            state = np.repeat(u1[None, :], self._taus.size, axis=0)
+    def _make_room(self, count: int) -> None:
+        """Make room for *count* more commands after the kept ones: move them to the start
+        of the arrays, or into arrays twice as long when they fill half."""
+        lo, hi, size = self._lo, self._hi, self._ring_t.size
+        if hi + count <= size:
+            return
+        kept = hi - lo
+        if kept + count > size // 2:
+            size = 2 * max(size, kept + count)
+            ring_t, ring_x = np.empty(size), np.empty((size, 3))
+            ring_f = np.empty((self._taus.size, size, 3))
         else:
-            h = t - self._cmd_prev_t
-            u0 = self._cmd_prev_x
-            if h > 0.0:
-                a, b, c = self._coefficients.get(h) or self._coefficients_for(h)
-                state = a * state + b * u0 + c * (u1 - u0)
-            else:
-                state = state.copy()
-                state[self._taus == 0.0] = u1
-        self._cmd_state = state
-        self._cmd_prev_t, self._cmd_prev_x = t, u1
-        self._cmd_f.append(state)
+            ring_t, ring_x, ring_f = self._ring_t, self._ring_x, self._ring_f
+        # (numpy copies overlapping ranges as if through a temporary)
+        ring_t[:kept] = self._ring_t[lo:hi]
+        ring_x[:kept] = self._ring_x[lo:hi]
+        ring_f[:, :kept] = self._ring_f[:, lo:hi]
+        self._ring_t, self._ring_x, self._ring_f = ring_t, ring_x, ring_f
+        self._lo, self._hi = 0, kept
 
-    def _coefficients_for(self, h: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``(a, 1 - a, c)`` of :meth:`_filter_command` for a step *h* > 0, as columns, kept
-        for the next step of the same length (the command period repeats)."""
+    def _filter(self, first: int, stop: int, which: list[int]) -> None:
+        """Advance the command's first-order lags (one per time constant) through the
+        commands in rows ``first:stop`` (*which*: each one's coefficient row): the command
+        is linear between its samples, so the update is exact,
+        ``y <- a y + (1 - a) u0 + (1 - T (1 - a) / h) (u1 - u0)`` with ``a = exp(-h / T)``
+        (``y = u1`` for ``T = 0``; ``y`` unchanged for ``h = 0``), numpy's expression
+        element by element (:func:`latsim.calibration._online_kernel.filter_commands`)."""
+        if first >= stop:
+            return
+        if not self._filtered_any:  # the very first command: every lag starts on it
+            self._filtered_any = True
+            self._ring_f[:, first, :] = self._ring_x[first]
+            first += 1
+            which = which[1:]
+            if first >= stop:
+                return
+        from latsim.calibration._online_kernel import filter_commands  # numba: not at import
+
+        filter_commands(
+            self._ring_t,
+            self._ring_x,
+            self._ring_f,
+            first,
+            stop,
+            self._coefficient_table,
+            np.array(which, dtype=np.int64),
+            self._zero_tau,
+        )
+
+    def _coefficients_for(self, h: float) -> FloatArray:
+        """``(a, 1 - a, c)`` of :meth:`_filter` for a step *h* > 0, one row each."""
         taus = self._taus
         positive = taus > 0.0
         a = np.zeros(taus.size)
         a[positive] = np.exp(-h / taus[positive])
         c = np.ones(taus.size)
         c[positive] = 1.0 - taus[positive] * (1.0 - a[positive]) / h
-        if len(self._coefficients) >= _COEFFICIENTS_KEPT:
-            self._coefficients.clear()
-        columns = a[:, None], (1.0 - a)[:, None], c[:, None]
-        self._coefficients[h] = columns
-        return columns
+        return np.stack((a, 1.0 - a, c))
 
     def _fit(self, t_end: float) -> LagFit | None:
         p = self.params
@@ -368,28 +440,27 @@ class OnlineLatencyEstimator:
         if len(self._cmd_t) < 2:
             return None
         fb_t = np.fromiter(self._fb_t, float)
-        in_window = fb_t >= t_end - p.window_s
-        if int(in_window.sum()) < 5:
+        # the window is a suffix (the times are in order): its first sample is the first
+        # at or after its start
+        start = int(np.searchsorted(fb_t, t_end - p.window_s, side="left"))
+        if fb_t.size - start < 5:
             return LagFit(t_end, math.nan, math.nan, 0.0, False, "too-few-samples")
-        tk = fb_t[in_window]
-        xk = np.array(self._fb_x, dtype=np.float64)[in_window]
-        ct = np.fromiter(self._cmd_t, float)
-        cx = np.array(self._cmd_x, dtype=np.float64)
-        filtered = np.stack(tuple(self._cmd_f), axis=1)  # (n_tau, n_cmd, 3)
-        taus, lags = self._taus, self._lags
+        tk = fb_t[start:]
+        xk = np.array(list(islice(self._fb_x, start, None)), dtype=np.float64)
+        lo, hi = self._lo, self._hi
+        ring_t, ring_f = self._ring_t, self._ring_f
+        ct = ring_t[lo:hi]
+        taus, lags, dead = self._taus, self._lags, self._dead
         # a cell (T, L) of the grid has dead time D = L - T >= 0 and a shifted window that
         # starts after the first command kept (else the command before it is unknown)
-        dead = lags[None, :] - taus[:, None]
-        valid = (dead >= -_EPS) & (tk[0] - dead >= ct[0])
+        valid = self._dead_ok & (tk[0] - dead >= ct[0])
         usable = valid.any(axis=0)
         if int(usable.sum()) < 3:
             return LagFit(t_end, math.nan, math.nan, 0.0, False, "too-few-samples")
         cost = np.full(dead.shape, math.inf)
+        decays = _Decays(tk, taus.size)
         # coarse to fine: every COARSE-th cell, then the fine cells around the coarse best
-        coarse = np.zeros_like(valid)
-        coarse[::_COARSE_TAU, ::_COARSE_LAG] = True
-        coarse[-1, ::_COARSE_LAG] = True
-        _fill_cost(cost, valid & coarse, ct, filtered, tk, xk, taus, dead)
+        _fill_cost(cost, valid & self._coarse, ring_t, ring_f, lo, hi, tk, xk, taus, dead, decays)
         if np.isfinite(cost).any():
             row, col = (int(v) for v in np.unravel_index(int(np.argmin(cost)), cost.shape))
             near = np.zeros_like(valid)
@@ -399,24 +470,28 @@ class OnlineLatencyEstimator:
             ] = True
         else:  # the few valid cells all lie between the coarse ones
             near = valid
-        _fill_cost(cost, valid & near & ~np.isfinite(cost), ct, filtered, tk, xk, taus, dead)
+        fine = valid & near & ~np.isfinite(cost)
+        _fill_cost(cost, fine, ring_t, ring_f, lo, hi, tk, xk, taus, dead, decays)
         i_tau, best = (int(v) for v in np.unravel_index(int(np.argmin(cost)), cost.shape))
         lag, tau, i_model = _refine(cost, lags, taus, i_tau)
         grid_tau = float(taus[i_model])
-        model = _model(ct, filtered[i_model], tk, xk, grid_tau, max(lag - grid_tau, 0.0))
-        residual = float(np.sqrt(((xk - model) ** 2).sum(axis=1).mean()))
-        spread = float(np.sqrt(((model - model.mean(axis=0)) ** 2).sum(axis=1).mean()))
+        dead_model = max(lag - grid_tau, 0.0)
         # the commanded path over the shifted window, command samples included
-        lo, hi = tk[0] - lag, tk[-1] - lag
-        inside = (ct > lo) & (ct < hi)
-        path_points = np.vstack(
-            [
-                [np.interp(lo, ct, cx[:, a]) for a in range(3)],
-                cx[inside],
-                [np.interp(hi, ct, cx[:, a]) for a in range(3)],
-            ]
+        path_from, path_to = float(tk[0] - lag), float(tk[-1] - lag)
+        residual, spread, path = _summary(
+            ring_t,
+            ring_f,
+            self._ring_x,
+            lo,
+            hi,
+            i_model,
+            tk,
+            xk,
+            grid_tau,
+            dead_model,
+            path_from,
+            path_to,
         )
-        path = float(np.linalg.norm(np.diff(path_points, axis=0), axis=1).sum())
         relative = residual / spread if spread > _EPS else math.inf
         first, last = int(np.argmax(usable)), int(usable.size - 1 - np.argmax(usable[::-1]))
         if path < p.min_speed_m_per_s * p.window_s:
@@ -434,10 +509,26 @@ _INCOMING_MAX: Final[int] = 256
 """Commands that may wait to be taken in (bounds the memory when no feedback comes)."""
 _COEFFICIENTS_KEPT: Final[int] = 64
 """Step lengths whose filter coefficients are kept."""
+_RING_START: Final[int] = 512
+"""Commands the history's arrays hold at first (they grow when half full)."""
 _COARSE_TAU: Final[int] = 2
 """Time-constant grid steps between the cells of the coarse search."""
 _COARSE_LAG: Final[int] = 3
 """Lag grid steps between the cells of the coarse search."""
+
+
+def _median(values: Iterable[float]) -> float:
+    """``float(np.median(values))`` of a few floats, bit for bit, without numpy's per-call
+    work: the middle one, or the mean of the two middle ones, summed as numpy's ``mean``
+    sums (from -0.0 after its initial 0.0); NaN if any is NaN."""
+    ordered = sorted(values)
+    n = len(ordered)
+    if n == 0 or any(v != v for v in ordered):
+        return math.nan
+    half = n // 2
+    if n % 2:
+        return (0.0 + (-0.0 + ordered[half])) / 1
+    return (0.0 + ((-0.0 + ordered[half - 1]) + ordered[half])) / 2
 
 
 def _parabola(c0: float, c1: float, c2: float) -> tuple[float, float]:
@@ -500,7 +591,57 @@ def _decay(tk: FloatArray, tau: float) -> FloatArray:
     return out
 
 
+class _Decays:
+    """The initial offset's decay per time-constant row of one fit window and its squared
+    norm, each computed once (by :func:`_decay`'s numpy expression, the norm by BLAS, as
+    the numpy code does per row) and kept in a table for the kernel."""
+
+    def __init__(self, tk: FloatArray, n_tau: int) -> None:
+        self._since = -(tk - tk[0])
+        self.table = np.zeros((n_tau, tk.size))
+        self.norms = np.zeros(n_tau)
+        self._done = np.zeros(n_tau, dtype=np.bool_)
+
+    def fill(self, rows: npt.NDArray[np.intp], taus: FloatArray) -> None:
+        """Compute the rows *rows* not yet computed (numpy's ``exp`` and ``/`` are element
+        by element, so one call on the rows gives each row's values; the norms per row)."""
+        new = rows[~self._done[rows]]
+        self._done[new] = True
+        new = new[taus[new] > 0.0]  # the others have none: zeros, norm 0
+        if new.size:
+            table = self.table
+            table[new] = np.exp(self._since[None, :] / taus[new][:, None])
+            for i in new:
+                decay = table[i]
+                self.norms[i] = float(decay @ decay)
+
+
 def _fill_cost(
+    cost: FloatArray,
+    cells: npt.NDArray[np.bool_],
+    ring_t: FloatArray,
+    ring_f: FloatArray,
+    lo: int,
+    hi: int,
+    tk: FloatArray,
+    xk: FloatArray,
+    taus: FloatArray,
+    dead: FloatArray,
+    decays: _Decays,
+) -> None:
+    """Mean squared residual of the first-order-plus-dead-time model in every chosen cell
+    of the (T, L) grid, with the lag's unknown state at the window start fitted per axis as
+    a decaying offset (least squares, closed form): the compiled kernel
+    (:func:`latsim.calibration._online_kernel.grid_cost`, bit-identical to
+    :func:`_fill_cost_numpy` on ``ring_t[lo:hi]`` and ``ring_f[:, lo:hi]``)."""
+    from latsim.calibration._online_kernel import grid_cost  # numba: not at import
+
+    rows = np.flatnonzero(cells.any(axis=1))
+    decays.fill(rows, taus)
+    grid_cost(cost, cells, rows, ring_t, ring_f, lo, hi, tk, xk, dead, decays.table, decays.norms)
+
+
+def _fill_cost_numpy(
     cost: FloatArray,
     cells: npt.NDArray[np.bool_],
     ct: FloatArray,
@@ -510,9 +651,8 @@ def _fill_cost(
     taus: FloatArray,
     dead: FloatArray,
 ) -> None:
-    """Mean squared residual of the first-order-plus-dead-time model in every chosen cell
-    of the (T, L) grid, with the lag's unknown state at the window start fitted per axis as
-    a decaying offset (least squares, closed form)."""
+    """:func:`_fill_cost` in numpy, row by row: the code the compiled kernel replaced, kept
+    as its oracle (tests/calibration/test_online_kernel.py)."""
     for i in np.flatnonzero(cells.any(axis=1)):
         cols = np.flatnonzero(cells[i])
         d = dead[i, cols]
@@ -539,4 +679,95 @@ def _model(
     return model
 
 
-__all__ = ["FITS_KEPT", "LagFit", "OnlineEstimatorParams", "OnlineLatencyEstimator"]
+def _summary(
+    ring_t: FloatArray,
+    ring_f: FloatArray,
+    ring_x: FloatArray,
+    lo: int,
+    hi: int,
+    row: int,
+    tk: FloatArray,
+    xk: FloatArray,
+    tau: float,
+    dead: float,
+    start: float,
+    stop: float,
+) -> tuple[float, float, float]:
+    """The fitted model's RMS residual, the RMS spread of the model and the commanded path
+    from *start* to *stop* (the fit's gates), bit-identical to :func:`_summary_numpy` on
+    ``ring_t[lo:hi]``, ``ring_f[row, lo:hi]`` and ``ring_x[lo:hi]``: the interpolation and
+    the sums in compiled kernels, the decaying offset's ``exp`` and BLAS products numpy's."""
+    from latsim.calibration import _online_kernel as kernel  # numba: not at import
+
+    model = np.empty((tk.size, 3))
+    kernel.interpolate(model, ring_t, ring_f, row, lo, hi, tk, dead)
+    decay = _decay(tk, tau)
+    norm = float(decay @ decay)
+    if norm > 0.0:
+        model = model + np.outer(decay, decay @ (xk - model) / norm)
+    return kernel.summary(xk, model, ring_t, ring_x, lo, hi, start, stop)
+
+
+def _summary_numpy(
+    ct: FloatArray,
+    filtered: FloatArray,
+    cx: FloatArray,
+    tk: FloatArray,
+    xk: FloatArray,
+    tau: float,
+    dead: float,
+    start: float,
+    stop: float,
+) -> tuple[float, float, float]:
+    """:func:`_summary` in numpy: the code the kernels replaced, kept as their oracle."""
+    model = _model(ct, filtered, tk, xk, tau, dead)
+    residual = float(np.sqrt(((xk - model) ** 2).sum(axis=1).mean()))
+    spread = float(np.sqrt(((model - model.mean(axis=0)) ** 2).sum(axis=1).mean()))
+    inside = (ct > start) & (ct < stop)
+    path_points = np.vstack(
+        [
+            [np.interp(start, ct, cx[:, a]) for a in range(3)],
+            cx[inside],
+            [np.interp(stop, ct, cx[:, a]) for a in range(3)],
+        ]
+    )
+    path = float(np.linalg.norm(np.diff(path_points, axis=0), axis=1).sum())
+    return residual, spread, path
+
+
+_compiled = False
+
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's on-disk cache) the estimator's kernel now by running a
+    few fits on a ramp: a parent calls it before forking workers, which then inherit it
+    instead of each compiling it. An estimator calls it when it is made (once per process),
+    so that its first fit in a real-time loop does not stop to import and load."""
+    global _compiled
+    if _compiled:
+        return
+    _compiled = True
+    estimator = OnlineLatencyEstimator(
+        0.1,
+        OnlineEstimatorParams(
+            window_s=0.2,
+            max_lag_s=0.1,
+            keep_s=0.4,
+            update_period_s=0.05,
+            lag_step_s=0.01,
+            max_time_constant_s=0.04,
+        ),
+    )
+    for k in range(40):
+        t = k * 0.01
+        estimator.add_command(t, (0.01 * t, 0.0, 0.0))
+        estimator.add_feedback(t, (0.01 * max(t - 0.03, 0.0), 0.0, 0.0))
+
+
+__all__ = [
+    "FITS_KEPT",
+    "LagFit",
+    "OnlineEstimatorParams",
+    "OnlineLatencyEstimator",
+    "compile_kernels",
+]
