@@ -90,6 +90,7 @@ def child_compile(args: argparse.Namespace) -> dict[str, Any]:
         ("cycle", "latsim.plant.plant"),
         ("HOG", "latsim.sensing.hog"),
         ("lae-blend", "latsim.execution.switching"),
+        ("ALAE estimator", "latsim.calibration.online"),
     ):
         compile_kernels = getattr(importlib.import_module(module), "compile_kernels", None)
         t1 = time.perf_counter()
