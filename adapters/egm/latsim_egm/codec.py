@@ -254,19 +254,45 @@ def decode_robot(data: bytes, robotware: RobotWare) -> RobotMessage:
 
     :raises MalformedDatagram: if it does not parse (and for nothing else).
     """
+    return robot_from_proto(parse_robot(data, robotware), robotware)
+
+
+def parse_robot(data: bytes, robotware: RobotWare) -> Any:
+    """The first half of :func:`decode_robot`: the parsed, ``required``-checked protobuf
+    EgmRobot of the ``robotware`` schema (for readers that take only a few fields from it).
+
+    :raises MalformedDatagram: if it does not parse (and for nothing else).
+    """
+    return _parse(data, rw7.EgmRobot if robotware is RobotWare.RW7 else rw6.EgmRobot)
+
+
+def robot_unknown_fields(
+    msg: Any, robotware: RobotWare
+) -> tuple[float | None, tuple[UnknownField, ...]]:
+    """The RobotWare 6 ``utilizationRate`` (``None`` in RW7 mode or if absent) and the
+    unknown fields of a :func:`parse_robot` message, as :func:`decode_robot` reports them."""
+    unknown = _unknown_fields(
+        (msg, ""),
+        (msg.feedBack, "feedBack"),
+        (msg.planned, "planned"),
+        (msg.measuredForce, "measuredForce"),
+    )
+    if robotware is not RobotWare.RW7 and unknown:
+        return _rw6_utilization(msg, unknown)
+    return None, unknown
+
+
+def robot_from_proto(msg: Any, robotware: RobotWare) -> RobotMessage:
+    """The second half of :func:`decode_robot`: the typed mirror of a :func:`parse_robot`
+    message.
+
+    :raises MalformedDatagram: if a value has no typed counterpart (and for nothing else).
+    """
     rw7_mode = robotware is RobotWare.RW7
-    msg = _parse(data, rw7.EgmRobot if rw7_mode else rw6.EgmRobot)
     try:
         get = {d.name: v for d, v in msg.ListFields()}.get
-        unknown = _unknown_fields(
-            (msg, ""),
-            (msg.feedBack, "feedBack"),
-            (msg.planned, "planned"),
-            (msg.measuredForce, "measuredForce"),
-        )
-        utilization = get("utilizationRate")
-        if not rw7_mode and unknown:
-            utilization, unknown = _rw6_utilization(msg, unknown)
+        rw6_utilization, unknown = robot_unknown_fields(msg, robotware)
+        utilization = get("utilizationRate") if rw7_mode else rw6_utilization
         header, feedback, planned = get("header"), get("feedBack"), get("planned")
         motor, mci, rapid = get("motorState"), get("mciState"), get("rapidExecState")
         signals, force, torque = get("testSignals"), get("measuredForce"), get("torqueRef")
@@ -568,6 +594,43 @@ def encode_sensor(message: SensorMessage, robotware: RobotWare) -> bytes:
         _set_rapid_data(msg.RAPIDtoRobot, message.rapid_to_robot)
     data: bytes = msg.SerializeToString()
     return data
+
+
+class CorrectionEncoder:
+    """The session's reply, fast: one reused protobuf EgmSensor, cleared and set per call.
+
+    :meth:`encode` gives the same bytes as :func:`encode_sensor` of
+    ``SensorMessage(header=Header(seqno, tm, MessageType.CORRECTION),
+    planned=Motion(cartesian=WirePose(pos=pos, orient=orient)),
+    speed_ref=SpeedRef(cartesians=speed) if speed is not None else None)``, without the
+    typed mirror in between. Not thread-safe (one per session).
+    """
+
+    def __init__(self, robotware: RobotWare) -> None:
+        self._msg: Any = (rw7 if robotware is RobotWare.RW7 else rw6).EgmSensor()
+
+    def encode(self, seqno: int, tm: int, pos: Vec3, orient: Quat, speed: Floats | None) -> bytes:
+        """The EgmSensor bytes (``pos`` mm, ``orient`` ``(u0..u3)``, ``speed`` mm/s, deg/s).
+
+        :raises ValueError: for a ``seqno`` or ``tm`` outside uint32.
+        """
+        msg = self._msg
+        msg.Clear()
+        header = msg.header
+        header.seqno = seqno
+        header.tm = tm
+        header.mtype = 3  # MessageType.CORRECTION
+        cartesian = msg.planned.cartesian
+        p = cartesian.pos
+        p.x, p.y, p.z = pos
+        q = cartesian.orient
+        q.u0, q.u1, q.u2, q.u3 = orient
+        if speed is not None:
+            cartesians = msg.speedRef.cartesians
+            cartesians.SetInParent()
+            cartesians.value.extend(speed)
+        data: bytes = msg.SerializeToString()
+        return data
 
 
 def _reject_rw7_robot_fields(message: RobotMessage) -> None:

@@ -48,25 +48,24 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import asdict, dataclass
+from typing import Any
 
 from latsim_egm.codec import (
+    CorrectionEncoder,
     Floats,
-    Header,
     MalformedDatagram,
     MciState,
     MessageType,
-    Motion,
     MotorState,
     Quat,
     RapidExecState,
     RobotMessage,
     RobotWare,
-    SensorMessage,
-    SpeedRef,
     Vec3,
     WirePose,
-    decode_robot,
-    encode_sensor,
+    parse_robot,
+    robot_from_proto,
+    robot_unknown_fields,
     schema_mismatch,
 )
 
@@ -97,14 +96,24 @@ class CartesianPose:
 
     def is_valid(self) -> bool:
         """Finite, with a quaternion that can be normalised."""
-        return all(math.isfinite(v) for v in (*self.position, *self.orientation)) and (
-            math.hypot(*self.orientation) >= _MIN_QUATERNION_NORM
+        x, y, z = self.position
+        w, i, j, k = self.orientation
+        isfinite = math.isfinite
+        return (
+            isfinite(x)
+            and isfinite(y)
+            and isfinite(z)
+            and isfinite(w)
+            and isfinite(i)
+            and isfinite(j)
+            and isfinite(k)
+            and math.hypot(w, i, j, k) >= _MIN_QUATERNION_NORM
         )
 
     def normalised(self) -> CartesianPose:
         """The same pose with its quaternion scaled to unit length (call on valid poses)."""
-        norm = math.hypot(*self.orientation)
         w, x, y, z = self.orientation
+        norm = math.hypot(w, x, y, z)
         return CartesianPose(self.position, (w / norm, x / norm, y / norm, z / norm))
 
     @classmethod
@@ -116,8 +125,8 @@ class CartesianPose:
         if pose is None or pose.pos is None or pose.orient is None:
             return None
         x, y, z = pose.pos
-        candidate = cls((x / 1000.0, y / 1000.0, z / 1000.0), pose.orient)
-        return candidate.normalised() if candidate.is_valid() else None
+        w, i, j, k = pose.orient
+        return _pose_from_wire(x, y, z, w, i, j, k)
 
     def to_wire(self) -> WirePose:
         """As an EgmPose: position in mm, the quaternion as is, no Euler angles."""
@@ -138,10 +147,32 @@ class CartesianVelocity:
 
     def to_wire(self) -> Floats:
         """``EgmCartesianSpeed.value``: mm/s for x, y, z, then deg/s."""
-        return (
-            *(v * 1000.0 for v in self.linear),
-            *(math.degrees(v) for v in self.angular),
-        )
+        x, y, z = self.linear
+        a, b, c = self.angular
+        degrees = math.degrees
+        return (x * 1000.0, y * 1000.0, z * 1000.0, degrees(a), degrees(b), degrees(c))
+
+
+def _pose_from_wire(
+    x: float, y: float, z: float, w: float, i: float, j: float, k: float
+) -> CartesianPose | None:
+    """:meth:`CartesianPose.from_wire` of an EgmPose's pos (mm) and orient, unpacked."""
+    px, py, pz = x / 1000.0, y / 1000.0, z / 1000.0
+    isfinite = math.isfinite
+    if not (
+        isfinite(px)
+        and isfinite(py)
+        and isfinite(pz)
+        and isfinite(w)
+        and isfinite(i)
+        and isfinite(j)
+        and isfinite(k)
+    ):
+        return None
+    norm = math.hypot(w, i, j, k)
+    if not norm >= _MIN_QUATERNION_NORM:
+        return None
+    return CartesianPose((px, py, pz), (w / norm, i / norm, j / norm, k / norm))
 
 
 class SessionStart(enum.Enum):
@@ -160,6 +191,41 @@ class HoldReason(enum.Enum):
     INVALID_TARGET = "target not finite: holds the last command"
 
 
+class _LazyMessage:
+    """A :func:`~latsim_egm.codec.parse_robot` message whose typed mirror is built on first
+    use; compares, hashes and prints as that mirror (so :class:`Feedback` does as before)."""
+
+    __slots__ = ("_message", "_proto", "_robotware")
+
+    def __init__(
+        self, proto: Any, robotware: RobotWare, message: RobotMessage | None = None
+    ) -> None:
+        self._proto = proto
+        self._robotware = robotware
+        self._message = message
+
+    def get(self) -> RobotMessage:
+        message = self._message
+        if message is None:
+            message = self._message = robot_from_proto(self._proto, self._robotware)
+            self._proto = None
+        return message
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, _LazyMessage):
+            return NotImplemented
+        return self.get() == other.get()
+
+    def __hash__(self) -> int:
+        return hash(self.get())
+
+    def __repr__(self) -> str:
+        return repr(self.get())
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (_LazyMessage, (None, self._robotware, self.get()))
+
+
 @dataclass(frozen=True)
 class Feedback:
     """A new EgmRobot: the controller's state, in SI units.
@@ -167,7 +233,9 @@ class Feedback:
     ``pose`` / ``planned_pose``: ``feedBack`` / ``planned`` Cartesian pose (``None`` if not
     sent or not valid). ``feedback_time`` / ``planned_time``: EgmClock seconds since 1970 on
     the controller's clock; ``*_timestamp``: the RobotWare 7.16 PTP time. ``missed``: seqnos
-    skipped just before this one. ``message``: everything that arrived, in wire units.
+    skipped just before this one. ``rapid_dig_val``: ``RAPIDfromRobot.digVal`` (RobotWare 7;
+    ``None`` if not sent), the same as ``message.rapid_from_robot.dig_val`` without building
+    ``message``. ``message``: everything that arrived, in wire units (built on first use).
     """
 
     received_at: float
@@ -191,7 +259,14 @@ class Feedback:
     measured_force: Floats | None
     force_control_active: bool | None
     schema_warning: str | None
-    message: RobotMessage
+    rapid_dig_val: bool | None
+    _message: _LazyMessage
+
+    @property
+    def message(self) -> RobotMessage:
+        """The EgmRobot as decoded by :func:`~latsim_egm.codec.decode_robot` (typed mirror,
+        wire units), built on first access: the reply path does not need it."""
+        return self._message.get()
 
     @property
     def motion_allowed(self) -> bool:
@@ -350,6 +425,7 @@ class EgmSession:
         self._out_seqno = 0
         self._last_sent: CartesianPose | None = None
         self._speed_sent = False
+        self._encoder = CorrectionEncoder(self._robotware)
 
     @property
     def robotware(self) -> RobotWare:
@@ -390,21 +466,21 @@ class EgmSession:
 
     def _receive(self, data: bytes, now: float) -> Feedback | Stale | Malformed:
         c = self._c
+        robotware = self._robotware
         try:
-            message = decode_robot(data, self._robotware)
+            msg, wire = decode_robot(data, robotware)
         except MalformedDatagram as exc:
             c.malformed += 1
             return Malformed(now, len(data), str(exc))
-        header = message.header
-        if header is None or header.seqno is None:
+        seqno, tm, mtype = wire[0], wire[1], wire[2]
+        if seqno is None:
             c.missing_header += 1
             return Malformed(now, len(data), "EgmRobot without header.seqno")
-        if header.mtype is not None and header.mtype is not MessageType.DATA:
+        if mtype is not None and mtype is not MessageType.DATA:
             c.wrong_mtype += 1
             return Malformed(
-                now, len(data), f"EgmRobot header.mtype is {header.mtype.name}, expected DATA"
+                now, len(data), f"EgmRobot header.mtype is {mtype.name}, expected DATA"
             )
-        seqno = header.seqno
         start: SessionStart | None = None
         missed = 0
         last = self._last_seqno
@@ -417,12 +493,12 @@ class EgmSession:
                 return Stale(now, seqno, last, "duplicate")
             if delta < _HALF:
                 missed = delta - 1
-            elif self._restarted(_SEQNO_MOD - delta, seqno, header.tm):
+            elif self._restarted(_SEQNO_MOD - delta, seqno, tm):
                 start = SessionStart.SEQNO_RESET if seqno == 0 else SessionStart.SEQNO_BACKWARDS
             else:
                 c.reordered += 1
                 return Stale(now, seqno, last, "reordered")
-        feedback = self._feedback_event(message, header, now, start, missed)
+        feedback = self._feedback_event(msg, wire, now, start, missed)
         c.accepted += 1
         if missed:
             c.gaps += 1
@@ -435,8 +511,8 @@ class EgmSession:
             self._speed_sent = False
             self._fed_back_pose = None
         self._last_seqno = seqno
-        if header.tm is not None:
-            self._last_tm = header.tm
+        if tm is not None:
+            self._last_tm = tm
         if feedback.pose is not None:
             self._fed_back_pose = feedback.pose
         self._feedback = feedback
@@ -454,48 +530,59 @@ class EgmSession:
 
     def _feedback_event(
         self,
-        message: RobotMessage,
-        header: Header,
+        msg: Any,
+        wire: _RobotWire,
         now: float,
         start: SessionStart | None,
         missed: int,
     ) -> Feedback:
-        assert header.seqno is not None
-        fb = message.feedback or Motion()
-        planned = message.planned or Motion()
-        pose = CartesianPose.from_wire(fb.cartesian)
-        planned_pose = CartesianPose.from_wire(planned.cartesian)
-        invalid = (fb.cartesian is not None and pose is None) + (
-            planned.cartesian is not None and planned_pose is None
-        )
-        self._c.invalid_poses += invalid
-        warning = schema_mismatch(message.unknown_fields, self._robotware)
+        (
+            seqno,
+            tm,
+            _,
+            fb,
+            planned,
+            motor,
+            mci,
+            convergence,
+            rapid,
+            force,
+            fc_active,
+            utilization,
+            unknown,
+            dig_val,
+        ) = wire
+        pose, fb_invalid, joints, fb_time, fb_timestamp = fb
+        planned_pose, planned_invalid, planned_joints, planned_time, planned_timestamp = planned
+        self._c.invalid_poses += fb_invalid + planned_invalid
+        warning = schema_mismatch(unknown, self._robotware)
         if warning is not None:
             self._c.schema_mismatches += 1
-        force = message.measured_force
+        assert seqno is not None
         return Feedback(
             received_at=now,
-            seqno=header.seqno,
-            tm_ms=header.tm,
+            seqno=seqno,
+            tm_ms=tm,
             session_start=start,
             missed=missed,
             pose=pose,
             planned_pose=planned_pose,
-            joints_deg=fb.joints,
-            planned_joints_deg=planned.joints,
-            feedback_time=fb.time.seconds if fb.time is not None else None,
-            planned_time=planned.time.seconds if planned.time is not None else None,
-            feedback_timestamp=fb.timestamp.seconds if fb.timestamp is not None else None,
-            planned_timestamp=planned.timestamp.seconds if planned.timestamp is not None else None,
-            motor_state=message.motor_state,
-            rapid_state=message.rapid_exec_state,
-            mci_state=message.mci_state,
-            convergence_met=message.mci_convergence_met,
-            utilization_rate=message.utilization_rate,
-            measured_force=force.force if force is not None else None,
-            force_control_active=force.fc_active if force is not None else None,
+            joints_deg=joints,
+            planned_joints_deg=planned_joints,
+            feedback_time=fb_time,
+            planned_time=planned_time,
+            feedback_timestamp=fb_timestamp,
+            planned_timestamp=planned_timestamp,
+            motor_state=motor,
+            rapid_state=rapid,
+            mci_state=mci,
+            convergence_met=convergence,
+            utilization_rate=utilization,
+            measured_force=force,
+            force_control_active=fc_active,
             schema_warning=warning,
-            message=message,
+            rapid_dig_val=dig_val,
+            _message=_LazyMessage(msg, self._robotware),
         )
 
     # --- outgoing ---------------------------------------------------------------------------
@@ -544,15 +631,13 @@ class EgmSession:
         if speed_out is None and self._speed_sent:
             speed_out = CartesianVelocity()
         seqno = self._out_seqno
-        data = encode_sensor(
-            SensorMessage(
-                header=Header(seqno=seqno, tm=stamp, mtype=MessageType.CORRECTION),
-                planned=Motion(cartesian=target.to_wire()),
-                speed_ref=(
-                    SpeedRef(cartesians=speed_out.to_wire()) if speed_out is not None else None
-                ),
-            ),
-            self._robotware,
+        x, y, z = target.position
+        data = self._encoder.encode(
+            seqno,
+            stamp,
+            (x * 1000.0, y * 1000.0, z * 1000.0),  # CartesianPose.to_wire
+            target.orientation,
+            speed_out.to_wire() if speed_out is not None else None,
         )
         if self._answered:
             c.repeated_replies += 1
@@ -564,3 +649,119 @@ class EgmSession:
         self._hold_pending = False
         self._answered = True
         return Reply(data, seqno, stamp, feedback.seqno, target, speed_out, hold)
+
+
+_Motion = tuple[CartesianPose | None, bool, Floats | None, float | None, float | None]
+"""A motion as the session reads it: pose, whether a sent pose was invalid, joints (deg),
+EgmClock time and PTP timestamp (s)."""
+_RobotWire = tuple[
+    int | None,
+    int | None,
+    MessageType | None,
+    _Motion,
+    _Motion,
+    MotorState | None,
+    MciState | None,
+    bool | None,
+    RapidExecState | None,
+    Floats | None,
+    bool | None,
+    float | None,
+    tuple[Any, ...],
+    bool | None,
+]
+"""What :class:`Feedback` takes from an EgmRobot, in :func:`_read_robot`'s order."""
+
+_MESSAGE_TYPES = {int(m): m for m in MessageType}
+_MOTOR_STATES = {int(m): m for m in MotorState}
+_MCI_STATES = {int(m): m for m in MciState}
+_RAPID_STATES = {int(m): m for m in RapidExecState}
+_NO_MOTION: _Motion = (None, False, None, None, None)
+
+
+def _read_motion(m: Any, rw7_mode: bool) -> _Motion:
+    """The :class:`Feedback` values of an EgmFeedBack / EgmPlanned, read straight from the
+    protobuf message (the values :func:`~latsim_egm.codec.decode_robot`'s
+    :class:`~latsim_egm.codec.Motion` would give, without building it)."""
+    has = m.HasField
+    pose: CartesianPose | None = None
+    invalid = False
+    if has("cartesian"):
+        c = m.cartesian
+        if c.HasField("pos") and c.HasField("orient"):
+            p, q = c.pos, c.orient
+            pose = _pose_from_wire(p.x, p.y, p.z, q.u0, q.u1, q.u2, q.u3)
+        invalid = pose is None
+    joints = tuple(m.joints.joints) if has("joints") else None
+    time: float | None = None
+    if has("time"):
+        clock = m.time
+        time = clock.sec + clock.usec * 1e-6  # codec.Clock.seconds
+    timestamp: float | None = None
+    if rw7_mode and has("timeStamp"):
+        stamp = m.timeStamp
+        if stamp.HasField("sec"):  # codec.Timestamp.seconds
+            timestamp = stamp.sec + (stamp.nsec if stamp.HasField("nsec") else 0) * 1e-9
+    return pose, invalid, joints, time, timestamp
+
+
+def decode_robot(data: bytes, robotware: RobotWare) -> tuple[Any, _RobotWire]:
+    """The session's decode of an EgmRobot datagram: the parsed protobuf message (for
+    :attr:`Feedback.message`, built from it on first use) and what :class:`Feedback` takes
+    from it, the values :func:`latsim_egm.codec.decode_robot` would give.
+
+    :raises MalformedDatagram: exactly where :func:`latsim_egm.codec.decode_robot` does.
+    """
+    msg = parse_robot(data, robotware)
+    try:
+        return msg, _read_robot(msg, robotware)
+    except Exception:
+        # The fast reader only fails where the typed mirror does: let that say why.
+        robot_from_proto(msg, robotware)
+        raise
+
+
+def _read_robot(msg: Any, robotware: RobotWare) -> _RobotWire:
+    """Everything :class:`Feedback` needs from a :func:`~latsim_egm.codec.parse_robot`
+    message, without the typed mirror (the reply path's decode). Raises only where
+    :func:`~latsim_egm.codec.robot_from_proto` does."""
+    rw7_mode = robotware is RobotWare.RW7
+    has = msg.HasField
+    seqno = tm = mtype = None
+    if has("header"):
+        h = msg.header
+        hhas = h.HasField
+        seqno = h.seqno if hhas("seqno") else None
+        tm = h.tm if hhas("tm") else None
+        mtype = _MESSAGE_TYPES[h.mtype] if hhas("mtype") else None
+    force: Floats | None = None
+    fc_active: bool | None = None
+    if has("measuredForce"):
+        f = msg.measuredForce
+        force = tuple(f.force)
+        fc_active = f.fcActive if rw7_mode and f.HasField("fcActive") else None
+    rw6_utilization, unknown = robot_unknown_fields(msg, robotware)
+    dig_val: bool | None = None
+    if rw7_mode:
+        utilization = msg.utilizationRate if has("utilizationRate") else None
+        if has("RAPIDfromRobot"):
+            r = msg.RAPIDfromRobot
+            dig_val = r.digVal if r.HasField("digVal") else None
+    else:
+        utilization = rw6_utilization
+    return (
+        seqno,
+        tm,
+        mtype,
+        _read_motion(msg.feedBack, rw7_mode) if has("feedBack") else _NO_MOTION,
+        _read_motion(msg.planned, rw7_mode) if has("planned") else _NO_MOTION,
+        _MOTOR_STATES[msg.motorState.state] if has("motorState") else None,
+        _MCI_STATES[msg.mciState.state] if has("mciState") else None,
+        msg.mciConvergenceMet if has("mciConvergenceMet") else None,
+        _RAPID_STATES[msg.rapidExecState.state] if has("rapidExecState") else None,
+        force,
+        fc_active,
+        utilization,
+        unknown,
+        dig_val,
+    )
