@@ -130,16 +130,19 @@ class SafetyFilter:
             self._count("nan-guard")
             return Decision(None, "nan-guard", True)
         reasons: list[str] = []
-        position = target.position
-        lo, hi = self.limits.workspace_lower_m, self.limits.workspace_upper_m
-        clipped = tuple(min(max(v, a), b) for v, a, b in zip(position, lo, hi, strict=True))
-        if clipped != position:
+        limits = self.limits
+        tx, ty, tz = target.position
+        lo, hi = limits.workspace_lower_m, limits.workspace_upper_m
+        x = min(max(tx, lo[0]), hi[0])
+        y = min(max(ty, lo[1]), hi[1])
+        z = min(max(tz, lo[2]), hi[2])
+        if x != tx or y != ty or z != tz:  # finite here (is_valid): as a tuple comparison
             reasons.append("workspace")
-        position = (clipped[0], clipped[1], clipped[2])
+        position = (x, y, z)
         last, last_t = self._last, self._last_t
         if last is not None and last_t is not None:
-            dt = max(now - last_t, self.limits.min_dt_s)
-            allowed = min(self.limits.max_step_m, self.limits.max_speed_m_per_s * dt)
+            dt = max(now - last_t, limits.min_dt_s)
+            allowed = min(limits.max_step_m, limits.max_speed_m_per_s * dt)
             step = math.dist(position, last)
             if step > allowed:
                 scale = allowed / step
@@ -151,8 +154,10 @@ class SafetyFilter:
                 reasons.append("step-limit")
         for r in reasons:
             self._count(r)
-        self._remember(position, now)
-        return Decision(CartesianPose(position, target.orientation), "+".join(reasons), False)
+        self._last = position
+        self._last_t = now
+        reason_text = "+".join(reasons) if reasons else ""
+        return Decision(CartesianPose(position, target.orientation), reason_text, False)
 
     def _remember(self, position: Vec3, now: float) -> None:
         self._last = position
