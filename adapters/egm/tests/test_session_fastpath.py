@@ -14,10 +14,10 @@ from dataclasses import fields, is_dataclass
 from typing import Any
 
 import pytest
+from egm_strategies import doubles, robot_messages
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from egm_strategies import doubles, robot_messages
 from latsim_egm.codec import (
     CorrectionEncoder,
     Header,
@@ -56,9 +56,8 @@ def canon(value: object) -> object:
     if isinstance(value, tuple | list):
         return tuple(canon(v) for v in value)
     if is_dataclass(value) and not isinstance(value, type):
-        return (type(value).__name__,) + tuple(
-            (f.name, canon(getattr(value, f.name))) for f in fields(value)
-        )
+        parts = ((f.name, canon(getattr(value, f.name))) for f in fields(value))
+        return (type(value).__name__, *parts)
     return (type(value).__name__, value)
 
 
@@ -227,7 +226,8 @@ def test_feedback_message_is_the_decoded_mirror_and_survives_pickle(rw: RobotWar
     second = EgmSession(rw).receive(data, 1.0)
     assert isinstance(first, Feedback)
     assert first.message == decode_robot(data, rw)
-    assert first == second and hash(first) == hash(second)
+    assert first == second
+    assert hash(first) == hash(second)
     assert "move_index" in repr(first)
     assert pickle.loads(pickle.dumps(first)) == first
 
