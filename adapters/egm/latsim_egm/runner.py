@@ -430,7 +430,7 @@ class EgmRunner:
             if self.safety.force_fault is not None and not force_reported:
                 force_reported = True
                 self._fault(t_rx, "force-limit", True, self.safety.force_fault)
-            seated = bool(feedback.rapid_dig_val)  # message.rapid_from_robot.dig_val
+            seated = bool(feedback.rapid_dig_val)  # without building feedback.message
             x, y, z = pose.position if pose is not None else (math.nan,) * 3
             planned = feedback.planned_pose
             px, py, pz = planned.position if planned is not None else (math.nan,) * 3

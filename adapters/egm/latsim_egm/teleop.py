@@ -302,10 +302,7 @@ class TeleopSession:
                     start_xyz = pose.position
                 elif onset is None and math.dist(pose.position, start_xyz) > 0.001:
                     onset = t_rx
-            seated = bool(
-                feedback.message.rapid_from_robot is not None
-                and feedback.message.rapid_from_robot.dig_val
-            )
+            seated = bool(feedback.rapid_dig_val)  # without building feedback.message
             if seated:
                 if seated_since is None:
                     seated_since = t_rx
