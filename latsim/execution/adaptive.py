@@ -12,6 +12,7 @@ forward (it never goes back in any case). Everything else is LAE's.
 from __future__ import annotations
 
 import math
+import struct
 from typing import final
 
 import numpy as np
@@ -19,15 +20,16 @@ import numpy as np
 from latsim.calibration.online import OnlineEstimatorParams, OnlineLatencyEstimator
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError
-from latsim.execution.base import ExecutorBase, Target, TargetProjection
+from latsim.execution.base import Target, TargetProjection
 from latsim.execution.buffer import TIME_TOLERANCE
-from latsim.execution.command import Command, CommandReason, Workspace
+from latsim.execution.command import Command, CommandReason, Workspace, make_command
 from latsim.execution.registry import register_strategy
 from latsim.execution.switching import TimeSampledExecutor
 
 _FLOAT64 = np.dtype(np.float64)
 _NEVER = -math.inf
-_base_command = ExecutorBase.command
+_pack9 = struct.Struct("=9d").pack
+_from_bytes = np.frombuffer
 
 
 @register_strategy(
@@ -83,10 +85,56 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         return self._delta_now
 
     def command(self, now: float) -> Command:
-        command = _base_command(self, now)
-        target = command.target
-        if target is not None:  # read-only and finite: the estimator reads it at its fit
-            self._add_command(now, target)
+        # ExecutorBase.command with the estimator fed inline (the per-cycle path: no call
+        # through to the base's): the same steps, checks and errors in the same order, and
+        # every command with a target goes to the estimator, held ones included
+        if not now >= self._last_now:
+            self._advance(now, "command")
+        self._last_now = now
+        target, reason, sampled_at = self._next(now)
+        if target is None:
+            previous = self._previous
+            if previous is not None:
+                self._add_command(now, previous)
+            return make_command(previous, True, reason, now)
+        if isinstance(target, list):
+            floats = self._project_floats
+            if floats is not None:
+                values = floats(target)  # finite, or it raised
+            elif self._project is not None:  # a projection on arrays only
+                return self._finish_recorded(
+                    np.array(target, dtype=np.float64), reason, now, sampled_at
+                )
+            elif all(map(math.isfinite, target)):
+                values = target
+            else:
+                previous = self._previous
+                if previous is not None:
+                    self._add_command(now, previous)
+                return make_command(previous, True, CommandReason.NON_FINITE_TARGET, now)
+            clipped = False
+            workspace = self._workspace
+            if workspace is not None:
+                outside = workspace.clip_floats(values)
+                if outside is not None:
+                    values, clipped = outside, True
+            if len(values) == 9:  # read-only from the start: on immutable bytes
+                array = _from_bytes(_pack9(*values))
+            else:
+                array = np.array(values, dtype=np.float64)
+                array.setflags(write=False)
+            self._previous = array
+            self._add_command(now, array)  # read-only and finite: read at the next fit
+            return make_command(array, False, reason, now, sampled_at, clipped)
+        return self._finish_recorded(target, reason, now, sampled_at)
+
+    def _finish_recorded(
+        self, target: FloatArray, reason: CommandReason, now: float, sampled_at: float | None
+    ) -> Command:
+        """:meth:`_finish_array`, its command's target then given to the estimator."""
+        command = self._finish_array(target, reason, now, sampled_at)
+        if command.target is not None:
+            self._add_command(now, command.target)
         return command
 
     def _next(self, now: float) -> tuple[Target | None, CommandReason, float | None]:
