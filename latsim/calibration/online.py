@@ -225,6 +225,7 @@ class OnlineLatencyEstimator:
         self._fb_t: deque[float] = deque()
         self._fb_x: deque[tuple[float, float, float]] = deque()
         self._last_fb_t = -math.inf
+        self._keep_s = p.keep_s
         self._accepted: deque[float] = deque(maxlen=p.history)
         self._next_fit = -math.inf
         self._estimate = prior
@@ -277,6 +278,30 @@ class OnlineLatencyEstimator:
         else:
             self.add_feedback(t_s, (x, y, z))
 
+    def add_feedback_array(self, t_s: float, pose: FloatArray) -> None:
+        """:meth:`add_feedback` of a 1-D float64 array's first three numbers (the same
+        checks, errors and state, those of :meth:`add_feedback_xyz` when it has three): in
+        one call, for an executor's per-cycle path."""
+        values = pose[:3].tolist()
+        if len(values) != 3:
+            self.add_feedback(t_s, pose[:3])
+            return
+        x, y, z = values
+        if not (t_s >= self._last_fb_t and (t_s + x + y + z) * 0.0 == 0.0):
+            self.add_feedback(t_s, (x, y, z))  # raises the check's error
+            return
+        # _add_feedback, inline
+        self._last_fb_t = t_s
+        times = self._fb_t
+        times.append(t_s)
+        self._fb_x.append((x, y, z))
+        horizon = t_s - self._keep_s
+        while len(times) > 2 and times[1] < horizon:
+            times.popleft()
+            self._fb_x.popleft()
+        if t_s >= self._next_fit:
+            self._fit_due(t_s)
+
     # -- internals -------------------------------------------------------------------------
 
     def _checked(
@@ -303,19 +328,23 @@ class OnlineLatencyEstimator:
         times, values = self._fb_t, self._fb_x
         times.append(t)
         values.append(point)
-        horizon = t - self.params.keep_s
+        horizon = t - self._keep_s
         while len(times) > 2 and times[1] < horizon:
             times.popleft()
             values.popleft()
         if t_s >= self._next_fit:
-            self._next_fit = t_s + self.params.update_period_s
-            fit = self._fit(t_s)
-            if fit is not None:
-                self.fits.append(fit)
-                if fit.accepted:
-                    self.accepted_fits += 1
-                    self._accepted.append(fit.lag_s)
-                    self._estimate = _median(self._accepted)
+            self._fit_due(t_s)
+
+    def _fit_due(self, t_s: float) -> None:
+        """Fit the window ending at *t_s* (a fit is due) and update the estimate."""
+        self._next_fit = t_s + self.params.update_period_s
+        fit = self._fit(t_s)
+        if fit is not None:
+            self.fits.append(fit)
+            if fit.accepted:
+                self.accepted_fits += 1
+                self._accepted.append(fit.lag_s)
+                self._estimate = _median(self._accepted)
 
     @property
     def _cmd_f(self) -> list[FloatArray]:

@@ -78,6 +78,7 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         self._delta_now = self.execution_latency
         self._delta_at = -math.inf
         self._add_command = self.estimator.add_command_array
+        self._add_feedback_array = self.estimator.add_feedback_array
 
     @property
     def delta(self) -> float:
@@ -171,14 +172,21 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         self._start = right
         return target, CommandReason.NEW, tau
 
+    def on_feedback(self, t_capture: float, pose: FloatArray, now: float) -> None:
+        # ExecutorBase.on_feedback and _feedback in one call (the per-cycle path)
+        if not now >= self._last_now:
+            self._advance(now, "on_feedback")
+        self._last_now = now
+        if type(pose) is np.ndarray and pose.ndim == 1 and pose.dtype == _FLOAT64:
+            self._add_feedback_array(t_capture, pose)
+        else:
+            self.estimator.add_feedback(t_capture, pose[:3])
+
     def _feedback(self, t_capture: float, pose: FloatArray, now: float) -> None:
         if type(pose) is np.ndarray and pose.ndim == 1 and pose.dtype == _FLOAT64:
-            values = pose[:3].tolist()
-            if len(values) == 3:
-                x, y, z = values
-                self.estimator.add_feedback_xyz(t_capture, x, y, z)
-                return
-        self.estimator.add_feedback(t_capture, pose[:3])
+            self.estimator.add_feedback_array(t_capture, pose)
+        else:
+            self.estimator.add_feedback(t_capture, pose[:3])
 
 
 __all__ = ["AdaptiveLatencyAwareExecutor"]
