@@ -86,48 +86,73 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         return self._delta_now
 
     def command(self, now: float) -> Command:
-        # ExecutorBase.command with the estimator fed inline (the per-cycle path: no call
-        # through to the base's): the same steps, checks and errors in the same order, and
-        # every command with a target goes to the estimator, held ones included
+        # ExecutorBase.command with this executor's _next inline and the estimator fed
+        # (the per-cycle path: no calls through to the base's command or to _next, no tuple
+        # between them): the same steps, checks and errors in the same order, and every
+        # command with a target goes to the estimator, held ones included
         if not now >= self._last_now:
             self._advance(now, "command")
         self._last_now = now
-        target, reason, sampled_at = self._next(now)
-        if target is None:
-            previous = self._previous
-            if previous is not None:
-                self._add_command(now, previous)
-            return make_command(previous, True, reason, now)
-        if isinstance(target, list):
-            floats = self._project_floats
-            if floats is not None:
-                values = floats(target)  # finite, or it raised
-            elif self._project is not None:  # a projection on arrays only
-                return self._finish_recorded(
-                    np.array(target, dtype=np.float64), reason, now, sampled_at
-                )
-            elif all(map(math.isfinite, target)):
-                values = target
-            else:
-                previous = self._previous
-                if previous is not None:
-                    self._add_command(now, previous)
-                return make_command(previous, True, CommandReason.NON_FINITE_TARGET, now)
-            clipped = False
-            workspace = self._workspace
-            if workspace is not None:
-                outside = workspace.clip_floats(values)
-                if outside is not None:
-                    values, clipped = outside, True
-            if len(values) == 9:  # read-only from the start: on immutable bytes
-                array = _from_bytes(_pack9(*values))
-            else:
-                array = np.array(values, dtype=np.float64)
-                array.setflags(write=False)
-            self._previous = array
-            self._add_command(now, array)  # read-only and finite: read at the next fit
-            return make_command(array, False, reason, now, sampled_at, clipped)
-        return self._finish_recorded(target, reason, now, sampled_at)
+        buffer = self._buffer
+        if buffer is None:
+            return self._hold(now, CommandReason.NO_CHUNK)
+        # _sample_time, inline
+        goal = self.estimator.estimate_s
+        current = self._delta_now
+        if goal != current:
+            at = self._delta_at
+            step = 0.0 if at == _NEVER else self.max_delta_rate * (now - at)
+            change = goal - current
+            if -step > change:
+                change = -step
+            if step < change:
+                change = step
+            self._delta_now = current = current + change
+        elif current == 0.0:
+            self._delta_now = current = current + 0.0
+        self._delta_at = now
+        tau = now + current
+        if tau < self._last_tau:
+            tau = self._last_tau
+        self._last_tau = tau
+        if tau > buffer.last_time + TIME_TOLERANCE:
+            self._start = len(buffer)
+            return self._hold(now, CommandReason.STALE_BUFFER)
+        target, right = buffer.sample_values(tau, self._start)
+        self._start = right
+        # ExecutorBase.command's finish of a target list
+        floats = self._project_floats
+        if floats is not None:
+            values = floats(target)  # finite, or it raised
+        elif self._project is not None:  # a projection on arrays only
+            return self._finish_recorded(
+                np.array(target, dtype=np.float64), CommandReason.NEW, now, tau
+            )
+        elif all(map(math.isfinite, target)):
+            values = target
+        else:
+            return self._hold(now, CommandReason.NON_FINITE_TARGET)
+        clipped = False
+        workspace = self._workspace
+        if workspace is not None:
+            outside = workspace.clip_floats(values)
+            if outside is not None:
+                values, clipped = outside, True
+        if len(values) == 9:  # read-only from the start: on immutable bytes
+            array = _from_bytes(_pack9(*values))
+        else:
+            array = np.array(values, dtype=np.float64)
+            array.setflags(write=False)
+        self._previous = array
+        self._add_command(now, array)  # read-only and finite: read at the next fit
+        return make_command(array, False, CommandReason.NEW, now, tau, clipped)
+
+    def _hold(self, now: float, reason: CommandReason) -> Command:
+        """Hold the previous target (which the estimator gets as this cycle's command)."""
+        previous = self._previous
+        if previous is not None:
+            self._add_command(now, previous)
+        return make_command(previous, True, reason, now)
 
     def _finish_recorded(
         self, target: FloatArray, reason: CommandReason, now: float, sampled_at: float | None
@@ -139,11 +164,22 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         return command
 
     def _next(self, now: float) -> tuple[Target | None, CommandReason, float | None]:
-        # TimeSampledExecutor._next with its _tau and this executor's delta inlined (the
-        # per-cycle path: two calls fewer); delta moves only when a buffer is sampled
+        # TimeSampledExecutor._next with its _tau as _sample_time (command inlines it all)
         buffer = self._buffer
         if buffer is None:
             return None, CommandReason.NO_CHUNK, None
+        tau = self._sample_time(now)
+        if tau > buffer.last_time + TIME_TOLERANCE:
+            self._start = len(buffer)
+            return None, CommandReason.STALE_BUFFER, None
+        target, right = buffer.sample_values(tau, self._start)
+        self._start = right
+        return target, CommandReason.NEW, tau
+
+    def _sample_time(self, now: float) -> float:
+        """``now + delta``, never earlier than the last one; delta moves towards the
+        estimate at no more than ``max_delta_rate`` (TimeSampledExecutor._tau with the
+        delta step inline)."""
         goal = self.estimator.estimate_s
         current = self._delta_now
         if goal != current:
@@ -165,12 +201,7 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         if tau < self._last_tau:
             tau = self._last_tau
         self._last_tau = tau
-        if tau > buffer.last_time + TIME_TOLERANCE:
-            self._start = len(buffer)
-            return None, CommandReason.STALE_BUFFER, None
-        target, right = buffer.sample_values(tau, self._start)
-        self._start = right
-        return target, CommandReason.NEW, tau
+        return tau
 
     def on_feedback(self, t_capture: float, pose: FloatArray, now: float) -> None:
         # ExecutorBase.on_feedback and _feedback in one call (the per-cycle path)
