@@ -66,9 +66,8 @@ def _bits(fit: LagFit) -> tuple[object, ...]:
 
 def _command_bits(command: Command) -> tuple[object, ...]:
     target = None if command.target is None else command.target.tobytes()
-    return (target, command.hold, command.reason, command.issued_at.hex(), command.clipped) + (
-        (None if command.sampled_at is None else command.sampled_at.hex()),
-    )
+    sampled = None if command.sampled_at is None else command.sampled_at.hex()
+    return (target, command.hold, command.reason, command.issued_at.hex(), command.clipped, sampled)
 
 
 def _outcome(call: object, *args: object) -> tuple[str, object]:
