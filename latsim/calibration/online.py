@@ -367,6 +367,11 @@ class OnlineLatencyEstimator:
         r = first = self._hi
         prev = self._prev_t
         which: list[int] = []  # per command, its coefficient row (-1: a step h <= 0)
+        # the rows' times and positions, written into the arrays in one slice each before
+        # they are filtered (the same numbers: floats copied into float64)
+        written = r
+        new_t: list[float] = []
+        new_x: list[tuple[float, float, float]] = []
         try:
             for t, position in incoming:
                 if isinstance(position, tuple):
@@ -382,15 +387,18 @@ class OnlineLatencyEstimator:
                 h = t - prev  # inf for the very first command, which has no step
                 if h > 0.0 and h not in rows and prev > -math.inf:
                     if len(rows) >= _COEFFICIENTS_KEPT:  # the table is full: filter what
-                        self._filter(first, r, which)  # has its rows, then start afresh
+                        if new_t:  # has its rows, then start afresh
+                            ring_t[written:r], ring_x[written:r] = new_t, new_x
+                            written, new_t, new_x = r, [], []
+                        self._filter(first, r, which)
                         first, which = r, []
                         rows.clear()
                     row = len(rows)
                     table[row] = self._coefficients_for(h)
                     rows[h] = row
                 which.append(rows[h] if h > 0.0 and prev > -math.inf else -1)
-                ring_t[r] = t
-                ring_x[r] = point
+                new_t.append(t)
+                new_x.append(point)
                 r += 1
                 prev = t
                 times.append(t)
@@ -400,6 +408,8 @@ class OnlineLatencyEstimator:
                     lo += 1
         finally:
             incoming.clear()
+            if new_t:
+                ring_t[written:r], ring_x[written:r] = new_t, new_x
             self._filter(first, r, which)
             self._lo, self._hi, self._prev_t = lo, r, prev
 
@@ -622,8 +632,8 @@ def _decay(tk: FloatArray, tau: float) -> FloatArray:
 
 class _Decays:
     """The initial offset's decay per time-constant row of one fit window and its squared
-    norm, each computed once (by :func:`_decay`'s numpy expression, the norm by BLAS, as
-    the numpy code does per row) and kept in a table for the kernel."""
+    norm, each computed once (by :func:`_decay`'s numpy expression, the norm by the BLAS dot
+    the numpy code uses per row) and kept in a table for the kernel."""
 
     def __init__(self, tk: FloatArray, n_tau: int) -> None:
         self._since = -(tk - tk[0])
@@ -638,11 +648,14 @@ class _Decays:
         self._done[new] = True
         new = new[taus[new] > 0.0]  # the others have none: zeros, norm 0
         if new.size:
-            table = self.table
-            table[new] = np.exp(self._since[None, :] / taus[new][:, None])
-            for i in new:
-                decay = table[i]
-                self.norms[i] = float(decay @ decay)
+            rows_new = np.exp(self._since[None, :] / taus[new][:, None])
+            self.table[new] = rows_new
+            # each row's decay @ decay in one batched matmul: numpy computes every vector
+            # product of a stack by the same BLAS dot as a single one (bit for bit)
+            n, size = rows_new.shape
+            self.norms[new] = (rows_new.reshape(n, 1, size) @ rows_new.reshape(n, size, 1)).reshape(
+                n
+            )
 
 
 def _fill_cost(
