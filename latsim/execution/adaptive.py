@@ -12,6 +12,7 @@ forward (it never goes back in any case). Everything else is LAE's.
 from __future__ import annotations
 
 import math
+import struct
 from typing import final
 
 import numpy as np
@@ -19,15 +20,16 @@ import numpy as np
 from latsim.calibration.online import OnlineEstimatorParams, OnlineLatencyEstimator
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError
-from latsim.execution.base import ExecutorBase, Target, TargetProjection
+from latsim.execution.base import Target, TargetProjection
 from latsim.execution.buffer import TIME_TOLERANCE
-from latsim.execution.command import Command, CommandReason, Workspace
+from latsim.execution.command import Command, CommandReason, Workspace, make_command
 from latsim.execution.registry import register_strategy
 from latsim.execution.switching import TimeSampledExecutor
 
 _FLOAT64 = np.dtype(np.float64)
 _NEVER = -math.inf
-_base_command = ExecutorBase.command
+_pack9 = struct.Struct("=9d").pack
+_from_bytes = np.frombuffer
 
 
 @register_strategy(
@@ -76,6 +78,7 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         self._delta_now = self.execution_latency
         self._delta_at = -math.inf
         self._add_command = self.estimator.add_command_array
+        self._add_feedback_array = self.estimator.add_feedback_array
 
     @property
     def delta(self) -> float:
@@ -83,18 +86,100 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         return self._delta_now
 
     def command(self, now: float) -> Command:
-        command = _base_command(self, now)
-        target = command.target
-        if target is not None:  # read-only and finite: the estimator reads it at its fit
-            self._add_command(now, target)
+        # ExecutorBase.command with this executor's _next inline and the estimator fed
+        # (the per-cycle path: no calls through to the base's command or to _next, no tuple
+        # between them): the same steps, checks and errors in the same order, and every
+        # command with a target goes to the estimator, held ones included
+        if not now >= self._last_now:
+            self._advance(now, "command")
+        self._last_now = now
+        buffer = self._buffer
+        if buffer is None:
+            return self._hold(now, CommandReason.NO_CHUNK)
+        # _sample_time, inline
+        goal = self.estimator.estimate_s
+        current = self._delta_now
+        if goal != current:
+            at = self._delta_at
+            step = 0.0 if at == _NEVER else self.max_delta_rate * (now - at)
+            change = goal - current
+            if -step > change:
+                change = -step
+            if step < change:
+                change = step
+            self._delta_now = current = current + change
+        elif current == 0.0:
+            self._delta_now = current = current + 0.0
+        self._delta_at = now
+        tau = now + current
+        if tau < self._last_tau:
+            tau = self._last_tau
+        self._last_tau = tau
+        if tau > buffer.last_time + TIME_TOLERANCE:
+            self._start = len(buffer)
+            return self._hold(now, CommandReason.STALE_BUFFER)
+        target, right = buffer.sample_values(tau, self._start)
+        self._start = right
+        # ExecutorBase.command's finish of a target list
+        floats = self._project_floats
+        if floats is not None:
+            values = floats(target)  # finite, or it raised
+        elif self._project is not None:  # a projection on arrays only
+            return self._finish_recorded(
+                np.array(target, dtype=np.float64), CommandReason.NEW, now, tau
+            )
+        elif all(map(math.isfinite, target)):
+            values = target
+        else:
+            return self._hold(now, CommandReason.NON_FINITE_TARGET)
+        clipped = False
+        workspace = self._workspace
+        if workspace is not None:
+            outside = workspace.clip_floats(values)
+            if outside is not None:
+                values, clipped = outside, True
+        if len(values) == 9:  # read-only from the start: on immutable bytes
+            array = _from_bytes(_pack9(*values))
+        else:
+            array = np.array(values, dtype=np.float64)
+            array.setflags(write=False)
+        self._previous = array
+        self._add_command(now, array)  # read-only and finite: read at the next fit
+        return make_command(array, False, CommandReason.NEW, now, tau, clipped)
+
+    def _hold(self, now: float, reason: CommandReason) -> Command:
+        """Hold the previous target (which the estimator gets as this cycle's command)."""
+        previous = self._previous
+        if previous is not None:
+            self._add_command(now, previous)
+        return make_command(previous, True, reason, now)
+
+    def _finish_recorded(
+        self, target: FloatArray, reason: CommandReason, now: float, sampled_at: float | None
+    ) -> Command:
+        """:meth:`_finish_array`, its command's target then given to the estimator."""
+        command = self._finish_array(target, reason, now, sampled_at)
+        if command.target is not None:
+            self._add_command(now, command.target)
         return command
 
     def _next(self, now: float) -> tuple[Target | None, CommandReason, float | None]:
-        # TimeSampledExecutor._next with its _tau and this executor's delta inlined (the
-        # per-cycle path: two calls fewer); delta moves only when a buffer is sampled
+        # TimeSampledExecutor._next with its _tau as _sample_time (command inlines it all)
         buffer = self._buffer
         if buffer is None:
             return None, CommandReason.NO_CHUNK, None
+        tau = self._sample_time(now)
+        if tau > buffer.last_time + TIME_TOLERANCE:
+            self._start = len(buffer)
+            return None, CommandReason.STALE_BUFFER, None
+        target, right = buffer.sample_values(tau, self._start)
+        self._start = right
+        return target, CommandReason.NEW, tau
+
+    def _sample_time(self, now: float) -> float:
+        """``now + delta``, never earlier than the last one; delta moves towards the
+        estimate at no more than ``max_delta_rate`` (TimeSampledExecutor._tau with the
+        delta step inline)."""
         goal = self.estimator.estimate_s
         current = self._delta_now
         if goal != current:
@@ -116,21 +201,23 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         if tau < self._last_tau:
             tau = self._last_tau
         self._last_tau = tau
-        if tau > buffer.last_time + TIME_TOLERANCE:
-            self._start = len(buffer)
-            return None, CommandReason.STALE_BUFFER, None
-        target, right = buffer.sample_values(tau, self._start)
-        self._start = right
-        return target, CommandReason.NEW, tau
+        return tau
+
+    def on_feedback(self, t_capture: float, pose: FloatArray, now: float) -> None:
+        # ExecutorBase.on_feedback and _feedback in one call (the per-cycle path)
+        if not now >= self._last_now:
+            self._advance(now, "on_feedback")
+        self._last_now = now
+        if type(pose) is np.ndarray and pose.ndim == 1 and pose.dtype == _FLOAT64:
+            self._add_feedback_array(t_capture, pose)
+        else:
+            self.estimator.add_feedback(t_capture, pose[:3])
 
     def _feedback(self, t_capture: float, pose: FloatArray, now: float) -> None:
         if type(pose) is np.ndarray and pose.ndim == 1 and pose.dtype == _FLOAT64:
-            values = pose[:3].tolist()
-            if len(values) == 3:
-                x, y, z = values
-                self.estimator.add_feedback_xyz(t_capture, x, y, z)
-                return
-        self.estimator.add_feedback(t_capture, pose[:3])
+            self.estimator.add_feedback_array(t_capture, pose)
+        else:
+            self.estimator.add_feedback(t_capture, pose[:3])
 
 
 __all__ = ["AdaptiveLatencyAwareExecutor"]
