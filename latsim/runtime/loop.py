@@ -197,6 +197,7 @@ class Runtime:
         self._inference_row: RowWriter | None = None
         self._chunk_row: RowWriter | None = None
         self._fed_until = -np.inf
+        self._deferred: float | None = None  # the cycle whose observation waits
         self._wants_feedback = bool(executor.wants_feedback)  # a class constant
         if self._wants_feedback and FEEDBACK_STREAM not in self._buffers:
             raise ConfigError(
@@ -218,20 +219,30 @@ class Runtime:
 
     # -- the driver's calls ------------------------------------------------------------
 
-    def on_cycle(self, now: float) -> Cycle:
+    def on_cycle(self, now: float, *, defer_observation: bool = False) -> Cycle:
         """One command cycle at *now*: maybe request an inference, then command.
 
         An executor that wants feedback (``alae``) first gets every pose measurement
         received since the previous cycle (:meth:`~latsim.execution.Executor.on_feedback`).
         The executor is asked whether it wants an inference only once every stream has
         delivered a measurement (before that no observation could be assembled).
+
+        :param defer_observation: leave the wanted inference's observation unassembled
+            (``inference`` is then ``None``) until :meth:`take_deferred_request`, so a
+            real-time loop can send the command first. Assembling reads only what the
+            sensors delivered by *now* and changes nothing the command depends on, so the
+            request is the one this cycle would have returned, as long as no measurement
+            is pushed in between.
         """
         executor = self._executor
         if self._wants_feedback:
             self._forward_feedback(now)
         request = None  # _request_if_wanted, inline: this runs every cycle
         if (self._ready or self._streams_ready(now)) and executor.wants_inference(now):
-            request = self._observe(now)
+            if defer_observation:
+                self._deferred = now
+            else:
+                request = self._observe(now)
         command = executor.command(now)
         # the row record_command writes with the extras sampled_at and in_flight, as a tuple
         write = self._command_row
@@ -256,6 +267,15 @@ class Runtime:
         )
         # the named tuple built as the tuple it is (its generated __new__ is a Python call)
         return tuple.__new__(Cycle, (command, request))
+
+    def take_deferred_request(self) -> InferenceRequest | None:
+        """The inference request :meth:`on_cycle` deferred (``defer_observation``), its
+        observation assembled now for that cycle's time; ``None`` if none waits."""
+        at = self._deferred
+        if at is None:
+            return None
+        self._deferred = None
+        return self._observe(at)
 
     def infer(self, request: InferenceRequest) -> InferenceResult:
         """Run the policy on *request*'s observation and time it on the runtime's clock."""

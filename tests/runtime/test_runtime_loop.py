@@ -135,7 +135,11 @@ class Run:
     arrivals: list[tuple[int, InferenceRequest, InferenceResult]] = field(default_factory=list)
 
 
-def drive(executor: ExecutorBase, cycles: int) -> tuple[Run, FakeSensors, Runtime, TraceRecorder]:
+def drive(
+    executor: ExecutorBase, cycles: int, *, defer: bool = False
+) -> tuple[Run, FakeSensors, Runtime, TraceRecorder]:
+    """A hand-driven run; *defer*: each cycle's observation is assembled after its
+    command is applied (``defer_observation``), as the EGM runner does."""
     clock = ManualClock()
     plant, sensors, trace = FakePlant(), FakeSensors(), TraceRecorder()
     runtime = Runtime(executor, FakePolicy(clock), sensors, clock=clock, trace=trace)
@@ -168,12 +172,16 @@ def drive(executor: ExecutorBase, cycles: int) -> tuple[Run, FakeSensors, Runtim
             continue
         k = t_us // CYCLE_US
         sensors.capture(t_us, plant.position)
-        cycle = runtime.on_cycle(now)
+        cycle = runtime.on_cycle(now, defer_observation=defer)
+        if cycle.command.target is not None:
+            plant.setpoint = cycle.command.target[:3].tolist()
+        if defer:
+            assert cycle.inference is None
+            cycle = Cycle(cycle.command, runtime.take_deferred_request())
+            assert runtime.take_deferred_request() is None  # taken once
         run.cycles.append((t_us, cycle))
         if cycle.inference is not None:
             start(t_us, "cycle", cycle.inference)
-        if cycle.command.target is not None:
-            plant.setpoint = cycle.command.target[:3].tolist()
         plant.step()
         if k + 1 < cycles:
             heapq.heappush(events, ((k + 1) * CYCLE_US, 1, sequence, None))
@@ -412,3 +420,24 @@ def test_an_executor_that_wants_feedback_without_a_pose_stream_is_refused_at_con
             trace=TraceRecorder(),
             blank=("pose",),
         )
+
+
+@pytest.mark.parametrize(
+    "make", [NaiveAsyncExecutor, lambda: BlockingExecutor(n_exec=4)], ids=["nae", "be"]
+)
+def test_a_deferred_observation_is_the_request_the_cycle_would_have_returned(
+    make: object,
+) -> None:
+    # the EGM runner sends the command first and assembles the observation after
+    cycles = 200
+    now_run, _, _, now_trace = drive(make(), cycles)  # type: ignore[operator]
+    later_run, _, _, later_trace = drive(make(), cycles, defer=True)  # type: ignore[operator]
+    assert len(now_run.requests) == len(later_run.requests) > 2
+    for (t1, o1, r1), (t2, o2, r2) in zip(now_run.requests, later_run.requests, strict=True):
+        assert (t1, o1, r1.t_request) == (t2, o2, r2.t_request)
+        assert r1.observation.t_obs == r2.observation.t_obs
+        np.testing.assert_array_equal(r1.observation.vector, r2.observation.vector)
+        np.testing.assert_array_equal(r1.observation.anchor, r2.observation.anchor)
+        assert dict(r1.capture_times) == dict(r2.capture_times)
+    pd_testing = pytest.importorskip("pandas.testing")
+    pd_testing.assert_frame_equal(now_trace.to_frame(), later_trace.to_frame(), check_exact=True)

@@ -55,7 +55,7 @@ from latsim import __version__ as latsim_version
 from latsim.clock import Clock
 from latsim.execution import Command, ExecutorBase, Workspace, strategy_spec
 from latsim.geometry import pose9_to_pose7, project_pose9
-from latsim.runtime import InferenceRequest, Runtime
+from latsim.runtime import Runtime
 from latsim.sensing import StreamBuffer
 from latsim.sim.scenario import Scenario
 from latsim.trace import TraceRecorder, write_trace
@@ -412,10 +412,9 @@ class EgmRunner:
             if pose is not None:
                 self.measurements.push("pose", t_rx, t_rx, (*pose.position, *pose.orientation))
             self.measurements.push("wrench", t_rx, t_rx, wrench)
-            requests: list[InferenceRequest] = []
-            cycle = runtime.on_cycle(t_rx)
-            if cycle.inference is not None:
-                requests.append(cycle.inference)
+            # the observation is assembled after the reply (the same request: nothing is
+            # pushed in between), off the reply path
+            cycle = runtime.on_cycle(t_rx, defer_observation=True)
             target = pose_of(cycle.command.target, pose)
             decision = self.safety.check(t_rx, feedback, target)
             speed = self._feedforward(cycle.command, decision) if cfg.speed_feedforward else None
@@ -424,9 +423,9 @@ class EgmRunner:
             sent = reply is not None and server.reply(reply, sender)
             service_s = time.perf_counter() - poll.read_perf if poll.read_perf else math.nan
             # -- after the reply: inference, trace ---------------------------------------
-            if failed is None:
-                for request in requests:
-                    worker.submit(request)
+            request = runtime.take_deferred_request()
+            if request is not None and failed is None:
+                worker.submit(request)
             if self.safety.force_fault is not None and not force_reported:
                 force_reported = True
                 self._fault(t_rx, "force-limit", True, self.safety.force_fault)
