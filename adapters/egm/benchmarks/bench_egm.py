@@ -100,6 +100,7 @@ def bench(
     gc_between_cycles: bool = True,
     nice: int = CHILD_NICE,
     threads: int = CHILD_THREADS,
+    warm_up: bool = True,
     realtime_priority: int | None = None,
     controller_priority: int | None = None,
 ) -> tuple[str, float]:
@@ -125,6 +126,7 @@ def bench(
         gc_between_cycles=gc_between_cycles,
         inference_nice=nice,
         inference_threads=threads,
+        warm_up=warm_up,
         realtime_priority=realtime_priority,
     )
     runner = EgmRunner(server, scenario, policy, config, clock)
@@ -284,6 +286,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "IRC5's hardware clock (default: normal scheduling)",
     )
     parser.add_argument(
+        "--no-warm-up",
+        action="store_true",
+        help="do not warm the reply path before each sample (default: warm, as the runner)",
+    )
+    parser.add_argument(
         "--automatic-gc",
         action="store_true",
         help="leave Python's garbage collector automatic (default: between cycles, as the "
@@ -313,6 +320,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         # how session 5's figures ran on the thread worker while saying "process")
         worker = args.inference_worker
         collector = "automatic" if args.automatic_gc else "between cycles"
+        if args.no_warm_up:
+            collector += "; no warm-up"
         if worker == "process":
             worker += f", nice {args.inference_nice}, {args.inference_threads} BLAS thread(s)"
         if args.realtime_priority is not None:
@@ -332,6 +341,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 gc_between_cycles=not args.automatic_gc,
                 nice=args.inference_nice,
                 threads=args.inference_threads,
+                warm_up=not args.no_warm_up,
                 realtime_priority=args.realtime_priority,
                 controller_priority=args.controller_realtime_priority,
             )

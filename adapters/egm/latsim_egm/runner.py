@@ -61,7 +61,7 @@ from latsim.sim.scenario import Scenario
 from latsim.trace import TraceRecorder, write_trace
 
 from latsim_egm import __version__
-from latsim_egm.codec import MotorState
+from latsim_egm.codec import MotorState, RobotWare
 from latsim_egm.inference import (
     CHILD_NICE,
     CHILD_THREADS,
@@ -73,7 +73,7 @@ from latsim_egm.inference import (
 )
 from latsim_egm.realtime import enter_fifo
 from latsim_egm.safety import Decision, SafetyFilter, SafetyLimits
-from latsim_egm.session import CartesianPose, CartesianVelocity, EgmSession
+from latsim_egm.session import CartesianPose, CartesianVelocity, EgmSession, Feedback
 from latsim_egm.transport import EgmServer, Poll
 
 _ZERO_WRENCH = (0.0,) * 6
@@ -144,6 +144,8 @@ class RunnerConfig:
         (:data:`~latsim_egm.inference.CHILD_THREADS`: one, so a core stays free for the loop).
     :param gc_between_cycles: keep Python's cyclic garbage collector off the reply path
         (:class:`GcBetweenCycles`).
+    :param warm_up: warm the reply path just before each sample is due
+        (:class:`ReplyPathWarmUp`).
     :param realtime_priority: run the EGM loop's thread under ``SCHED_FIFO`` at this
         priority (1..99) for the run, restored afterwards (Linux; needs ``CAP_SYS_NICE``;
         if refused the run goes on at normal priority and :attr:`EgmRunner.warnings` says
@@ -168,6 +170,7 @@ class RunnerConfig:
     inference_nice: int = CHILD_NICE
     inference_threads: int = CHILD_THREADS
     gc_between_cycles: bool = True
+    warm_up: bool = True
     realtime_priority: int | None = None
 
 
@@ -248,6 +251,8 @@ class EgmRunner:
         self.worker_startup_s: float | None = None
         """Wall seconds the worker took to start and load the policy (:meth:`prepare`)."""
         self.warnings: list[str] = []
+        self.warm_ups = 0
+        """Warm-ups of the reply path in the last run (:class:`ReplyPathWarmUp`)."""
         """What the run could not do as configured (e.g. real-time priority refused)."""
 
     @property
@@ -354,6 +359,7 @@ class EgmRunner:
         watched = [server_fd, worker_fd]
         failed: InferenceFailed | None = None
         pose_of = _PoseOf()
+        warm = ReplyPathWarmUp(session.robotware, cfg.warm_up)
         now = clock.now()
         while True:
             if self.stop.is_set():
@@ -366,6 +372,13 @@ class EgmRunner:
             wait = clock.seconds_until(min(now + cfg.poll_s, cfg.duration_s))
             if last_feedback is not None and not silent:
                 wait = min(wait, clock.seconds_until(last_feedback + cfg.watchdog_s))
+            warm_at = warm.due
+            if warm_at is not None:
+                if now >= warm_at:
+                    warm.run(server.last_feedback_bytes, now)
+                    now = clock.now()
+                else:
+                    wait = min(wait, clock.seconds_until(warm_at))
             ready, _, _ = select.select(watched, [], [], max(0.0, wait))
             poll = server.poll(0.0) if server_fd in ready else _NOTHING
             if worker_fd in ready and poll.feedback is None and failed is None:
@@ -405,6 +418,7 @@ class EgmRunner:
                     f"messages resumed after {t_rx - (last_feedback or t_rx):.3f} s",
                 )
             last_feedback = t_rx
+            warm.on_feedback(t_rx)
             # -- the reply path: measurements, chunks, one cycle, safety, send --------
             pose = feedback.pose
             force = feedback.measured_force
@@ -497,6 +511,7 @@ class EgmRunner:
                 seated_since = None
         if failed is not None:
             reason = "inference-failed"
+        self.warm_ups = warm.warm_ups
         return self._result(runtime, reason, onset, completion, now, failed)
 
     def _take_chunks(self, runtime: Runtime, worker: InferenceWorker, now: float) -> None:
@@ -566,6 +581,7 @@ class EgmRunner:
             "robotware": int(self.session.robotware),
             "egm_stats": asdict(stats),
             "superseded": self.server.superseded,
+            "warm_ups": self.warm_ups,
             "send_errors": self.server.send_errors,
             "safety_counts": dict(self.safety.counts),
             "faults": [list(f) for f in self.faults],
@@ -575,6 +591,65 @@ class EgmRunner:
 
 def _nan(value: float | None) -> float:
     return math.nan if value is None else value
+
+
+WARM_UP_LEAD_S = 0.0006
+"""How long before the next EgmRobot is due the reply path is warmed (s, on the clock)."""
+
+_LONGEST_PERIOD_S = 0.1
+"""Gaps between feedback longer than this are not taken as the sample period."""
+
+
+class ReplyPathWarmUp:
+    """Decode and answer the last EgmRobot again, on a scratch session, just before the
+    next one is due, so the real one finds the codec's code and data in the caches.
+
+    Between samples the loop sleeps, and on a virtual machine its vCPU halts and the host
+    runs other work there: the same receive + command then took 285 us p50 after a 12 ms
+    sleep against 40 us back to back, and 134 us when this warm-up ran 0.3 ms before it
+    (measured offline, /work/notes/s6/egmwarm.py). The scratch session is new each time and
+    thrown away, so the run's session, counters and replies are untouched; nothing is sent.
+    The next sample is expected one period (the last gap between feedback) after the last.
+
+    :param robotware: the wire format of the run's session.
+    :param active: ``False``: never warm (:meth:`due` is always ``None``).
+    :param lead_s: how long before the expected sample to warm.
+    """
+
+    def __init__(self, robotware: RobotWare, active: bool, lead_s: float = WARM_UP_LEAD_S) -> None:
+        self._robotware = robotware
+        self._active = active
+        self._lead = lead_s
+        self._last_rx: float | None = None
+        self._period: float | None = None
+        self._due: float | None = None
+        self.warm_ups = 0
+        """Warm-ups run so far."""
+
+    @property
+    def due(self) -> float | None:
+        """When to warm next (clock time), or ``None`` (done for this sample, or no period
+        known yet)."""
+        return self._due
+
+    def on_feedback(self, t_rx: float) -> None:
+        """A feedback arrived at *t_rx*: plan the warm-up before the next one."""
+        last = self._last_rx
+        if last is not None and 0.0 < t_rx - last < _LONGEST_PERIOD_S:
+            self._period = t_rx - last
+        self._last_rx = t_rx
+        period = self._period
+        self._due = t_rx + period - self._lead if self._active and period is not None else None
+
+    def run(self, data: bytes | None, now: float) -> None:
+        """Warm on *data* (the last EgmRobot's bytes) at *now*; once per sample."""
+        self._due = None
+        if data is None:
+            return
+        scratch = EgmSession(self._robotware)
+        if isinstance(scratch.receive(data, now), Feedback):
+            scratch.command(now, None, None)
+        self.warm_ups += 1
 
 
 class GcBetweenCycles:

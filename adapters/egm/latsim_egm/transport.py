@@ -142,6 +142,9 @@ class EgmServer:
         """Replies the OS refused to send."""
         self.replies = 0
         """Replies sent."""
+        self.last_feedback_bytes: bytes | None = None
+        """The datagram of the newest feedback answered so far (``None`` before the first):
+        what a warm-up decodes again (:class:`~latsim_egm.runner.ReplyPathWarmUp`)."""
 
     @property
     def address(self) -> Address:
@@ -197,6 +200,7 @@ class EgmServer:
                     superseded += 1
                 newest, sender = event, (str(addr[0]), int(addr[1]))
                 read_perf = read  # before decoding: the decode is part of the service time
+                self.last_feedback_bytes = data
         self.superseded += superseded
         return Poll(
             newest,

@@ -397,3 +397,51 @@ def test_the_thread_cap_flag_defaults_to_one_and_takes_1_to_the_cores() -> None:
     for bad in ("0", str(int(top) + 1)):
         with pytest.raises(UsageError, match="--inference-threads"):
             parser.parse_args([*required, "--inference-threads", bad])
+
+
+def test_the_warm_up_is_due_one_period_after_the_last_feedback_less_its_lead() -> None:
+    from latsim_egm.codec import RobotWare
+    from latsim_egm.runner import ReplyPathWarmUp
+
+    warm = ReplyPathWarmUp(RobotWare.RW7, True, lead_s=0.001)
+    assert warm.due is None
+    warm.on_feedback(1.000)
+    assert warm.due is None  # no period known yet
+    warm.on_feedback(1.004)
+    assert warm.due == pytest.approx(1.007)
+    warm.on_feedback(1.5)  # a gap too long to be the period: the last period stays
+    assert warm.due == pytest.approx(1.503)
+    warm.run(None, 1.503)  # nothing to decode yet
+    assert warm.due is None
+    assert warm.warm_ups == 0
+    off = ReplyPathWarmUp(RobotWare.RW7, False)
+    off.on_feedback(1.0)
+    off.on_feedback(1.004)
+    assert off.due is None
+
+
+def test_a_warm_up_touches_neither_the_session_nor_the_socket(scenario: Scenario) -> None:
+    # the runner's own session, counters and replies are what they would be without it
+    from latsim_egm.codec import RobotWare
+    from latsim_egm.runner import ReplyPathWarmUp
+
+    clock = ScaledWallClock(4.0)
+    server = EgmServer(EgmSession(RobotWare.RW7), ("127.0.0.1", 0), clock)
+    controller = VirtualController(server.address, plant_params(scenario), clock)
+    thread = threading.Thread(target=controller.run, args=(0.2,), daemon=True)
+    thread.start()
+    try:
+        poll = server.poll(2.0)
+        while poll.feedback is None:
+            poll = server.poll(2.0)
+        data = server.last_feedback_bytes
+        assert data is not None
+        before = (server.session.stats, server.replies, server.session.awaiting_reply)
+        warm = ReplyPathWarmUp(RobotWare.RW7, True)
+        warm.run(data, clock.now())
+        assert warm.warm_ups == 1
+        assert (server.session.stats, server.replies, server.session.awaiting_reply) == before
+    finally:
+        controller.stop.set()
+        thread.join(10.0)
+        server.close()
