@@ -607,7 +607,7 @@ class ReplyPathWarmUp:
     Between samples the loop sleeps, and on a virtual machine its vCPU halts and the host
     runs other work there: the same receive + command then took 285 us p50 after a 12 ms
     sleep against 40 us back to back, and 134 us when this warm-up ran 0.3 ms before it
-    (measured offline, /work/notes/s6/egmwarm.py). The scratch session is new each time and
+    (measured offline on a 2-vCPU VM). The scratch session is new each time and
     thrown away, so the run's session, counters and replies are untouched; nothing is sent.
     The next sample is expected one period (the last gap between feedback) after the last.
 
