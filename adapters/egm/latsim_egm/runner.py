@@ -642,9 +642,11 @@ class ReplyPathWarmUp:
         self._due = t_rx + period - self._lead if self._active and period is not None else None
 
     def run(self, data: bytes | None, now: float) -> None:
-        """Warm on *data* (the last EgmRobot's bytes) at *now*; once per sample."""
-        self._due = None
-        if data is None:
+        """Warm on *data* (the last EgmRobot's bytes) at *now*; once per sample. A loop that
+        woke more than half the lead late does not warm: the sample is about to arrive, and
+        it would wait in the socket behind the warm-up."""
+        due, self._due = self._due, None
+        if data is None or (due is not None and now - due > 0.5 * self._lead):
             return
         scratch = EgmSession(self._robotware)
         if isinstance(scratch.receive(data, now), Feedback):

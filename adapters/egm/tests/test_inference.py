@@ -414,6 +414,10 @@ def test_the_warm_up_is_due_one_period_after_the_last_feedback_less_its_lead() -
     warm.run(None, 1.503)  # nothing to decode yet
     assert warm.due is None
     assert warm.warm_ups == 0
+    warm.on_feedback(1.504)
+    warm.run(b"late", 1.504 + 0.004 - 0.001 + 0.0006)  # woke over half the lead late: skipped
+    assert warm.due is None
+    assert warm.warm_ups == 0
     off = ReplyPathWarmUp(RobotWare.RW7, False)
     off.on_feedback(1.0)
     off.on_feedback(1.004)
