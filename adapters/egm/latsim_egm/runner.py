@@ -418,7 +418,6 @@ class EgmRunner:
                     f"messages resumed after {t_rx - (last_feedback or t_rx):.3f} s",
                 )
             last_feedback = t_rx
-            warm.on_feedback(t_rx)
             # -- the reply path: measurements, chunks, one cycle, safety, send --------
             pose = feedback.pose
             force = feedback.measured_force
@@ -440,6 +439,7 @@ class EgmRunner:
             request = runtime.take_deferred_request()
             if request is not None and failed is None:
                 worker.submit(request)
+            warm.on_feedback(t_rx)
             if self.safety.force_fault is not None and not force_reported:
                 force_reported = True
                 self._fault(t_rx, "force-limit", True, self.safety.force_fault)

@@ -143,7 +143,7 @@ class EgmServer:
         self.replies = 0
         """Replies sent."""
         self.last_feedback_bytes: bytes | None = None
-        """The datagram of the newest feedback answered so far (``None`` before the first):
+        """The datagram of the newest feedback received so far (``None`` before the first):
         what a warm-up decodes again (:class:`~latsim_egm.runner.ReplyPathWarmUp`)."""
 
     @property

@@ -424,7 +424,7 @@ def test_the_warm_up_is_due_one_period_after_the_last_feedback_less_its_lead() -
     assert off.due is None
 
 
-def test_a_warm_up_touches_neither_the_session_nor_the_socket(scenario: Scenario) -> None:
+def test_a_warm_up_leaves_the_run_session_and_its_replies_as_they_were(scenario: Scenario) -> None:
     # the runner's own session, counters and replies are what they would be without it
     from latsim_egm.codec import RobotWare
     from latsim_egm.runner import ReplyPathWarmUp
