@@ -32,6 +32,16 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
+def python_loop_seconds() -> float:
+    """Seconds for a 10-million-step pure-Python integer loop: a yardstick for the machine
+    (this VM's host changes speed by up to 2x within minutes, so figures name it)."""
+    t0 = time.perf_counter()
+    total = 0
+    for i in range(10_000_000):
+        total += i
+    return time.perf_counter() - t0
+
+
 def time_calls_ns(calls: int, work: Callable[[int], object], *, warmup: int = 50) -> np.ndarray:
     """Nanoseconds of each of *calls* calls ``work(i)`` (``i`` = 0, 1, ...), timed one by one
     with the garbage collector off, after *warmup* untimed calls ``work(0..warmup-1)``."""

@@ -80,15 +80,6 @@ FIXED = ("executor: command, on_chunk, wants_inference", "trace rows and table",
 """Costs that stay whatever the plant model and the policy cost."""
 
 
-def python_loop_seconds() -> float:
-    """Seconds for a 10-million-step pure-Python integer loop: a yardstick for the machine."""
-    t0 = time.perf_counter()
-    total = 0
-    for i in range(10_000_000):
-        total += i
-    return time.perf_counter() - t0
-
-
 # -- the child: runs in the source tree being measured ------------------------------------
 
 
@@ -182,6 +173,8 @@ def child_time(args: argparse.Namespace) -> dict[str, Any]:
 
     scenario = _scenario(args.scenario, args.timeout)
     policy = KNNPolicy.load(Path(args.work) / "policy")
+    from _report import python_loop_seconds
+
     out: dict[str, Any] = {"loop_s": min(python_loop_seconds() for _ in range(2))}
     for camera in (True, False):
         _rollout(scenario, policy, args.seed, camera)  # warm: caches, compiled kernels

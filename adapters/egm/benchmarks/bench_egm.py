@@ -59,7 +59,7 @@ from latsim_egm.transport import EgmServer
 
 ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from _report import machine, write_section  # noqa: E402
+from _report import machine, python_loop_seconds, write_section  # noqa: E402
 
 
 class BusyPolicy:
@@ -180,12 +180,18 @@ def bench(
     stamped = bool(np.isfinite(waited).any())
     queued = int(np.sum(waited > 1.0)) if stamped else -1
     longest = f"{np.nanmax(waited):.2f}" if stamped else "n/a"
+    # from the kernel's arrival stamp: adds the wake-up (select to recvfrom) to the service
+    arrival = (
+        " | ".join(f"{v:.3f}" for v in np.nanpercentile(waited + service, [50, 99]))
+        if stamped
+        else "n/a | n/a"
+    )
     return (
         f"| {rate_ms:g} ms | {duration_s:g} s | {len(service)} | {p50:.3f} | {p99:.3f} | "
         f"{worst:.3f} | {meta['superseded']} | {vc['samples_without_reply']} | "
         f"{vc['runner_misses']} | {vc['controller_misses']} | {vc['late_sends']} | "
         f"{vc['skipped_samples']} | {vc['max_send_lateness_s'] * 1e3:.2f} | {queued} | "
-        f"{longest} | {meta['inferences']} |",
+        f"{longest} | {meta['inferences']} | {arrival} |",
         startup,
     )
 
@@ -313,8 +319,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             "| sample rate | duration | replies | p50 ms | p99 ms | max ms | superseded | "
             "samples without reply | runner misses | controller misses | VC late sends | "
             "VC skipped | VC max lateness ms | runner waits > 1 ms | runner max wait ms | "
-            "inferences |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "inferences | arrival to reply p50 ms | arrival to reply p99 ms |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         # the label only: the kind itself goes to the runner (a label passed as the kind was
         # how session 5's figures ran on the thread worker while saying "process")
@@ -329,6 +335,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.controller_realtime_priority is not None:
             collector += f"; virtual controller SCHED_FIFO {args.controller_realtime_priority}"
         print(f"inference worker: {worker}; garbage collector: {collector}")
+        yardsticks = [python_loop_seconds()]
         print("\n".join(lines))
         startups: list[float] = []
         for rate in args.rates_ms:
@@ -350,12 +357,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             lines.append(row)
         started = ", ".join(f"{s:.2f}" for s in startups)
         print(f"worker start-up (s, per row): {started}")
+        yardsticks.append(python_loop_seconds())
+        yardstick = (
+            "a 10-million-step pure-Python loop took "
+            + " s before and ".join(f"{y:.2f}" for y in yardsticks)
+            + " s after the rows (0.34-0.38 s when this host is fast)"
+        )
+        print(yardstick)
         if not args.no_report:
             write_section(
                 "egm",
                 "## EGM reply path (`adapters/egm/benchmarks/bench_egm.py`)\n\n"
                 f"Command: {command}  \n"
-                f"Machine: {machine()}; {load}  \n"
+                f"Machine: {machine()}; {load}; {yardstick}  \n"
                 "Runner (LAE, path policy plus "
                 f"{args.policy_work_ms:g} ms of numpy work per inference, back to back in its "
                 f"**{worker} worker** (`--inference-worker {args.inference_worker}`; start-up "
@@ -373,7 +387,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "but the virtual controller sent late and read the next sample first). VC: "
                 "EgmRobot sent > 1 ms late, samples skipped after oversleeping a period, "
                 "worst send lateness. Runner waits: EgmRobot that waited > 1 ms in the "
-                "runner's socket (kernel stamp to `recvfrom`), and the longest.  \n"
+                "runner's socket (kernel stamp to `recvfrom`), and the longest. Arrival to "
+                "reply: from the kernel's arrival stamp to just after `sendto`, so it adds "
+                "the runner's wake-up from `select` (on this VM mostly the host's latency in "
+                "resuming a halted vCPU) to the service time.  \n"
                 "Target (issue 12): p99 under 0.5 ms and no missed cycle at 4 ms."
                 + (
                     "  \n**Smoke run** (shorter than the issue's 60 s, and the load average "
