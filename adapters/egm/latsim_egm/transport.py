@@ -144,7 +144,7 @@ class EgmServer:
         """Replies sent."""
         self.last_feedback_bytes: bytes | None = None
         """The datagram of the newest feedback received so far (``None`` before the first):
-        what a warm-up decodes again (:class:`~latsim_egm.runner.ReplyPathWarmUp`)."""
+        what a warm-up decodes again (:class:`~latsim_egm.reply_path.ReplyPathWarmUp`)."""
 
     @property
     def address(self) -> Address:

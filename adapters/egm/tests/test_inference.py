@@ -401,7 +401,7 @@ def test_the_thread_cap_flag_defaults_to_one_and_takes_1_to_the_cores() -> None:
 
 def test_the_warm_up_is_due_one_period_after_the_last_feedback_less_its_lead() -> None:
     from latsim_egm.codec import RobotWare
-    from latsim_egm.runner import ReplyPathWarmUp
+    from latsim_egm.reply_path import ReplyPathWarmUp
 
     warm = ReplyPathWarmUp(RobotWare.RW7, True, lead_s=0.001)
     assert warm.due is None
@@ -427,7 +427,7 @@ def test_the_warm_up_is_due_one_period_after_the_last_feedback_less_its_lead() -
 def test_a_warm_up_leaves_the_run_session_and_its_replies_as_they_were(scenario: Scenario) -> None:
     # the runner's own session, counters and replies are what they would be without it
     from latsim_egm.codec import RobotWare
-    from latsim_egm.runner import ReplyPathWarmUp
+    from latsim_egm.reply_path import ReplyPathWarmUp
 
     clock = ScaledWallClock(4.0)
     server = EgmServer(EgmSession(RobotWare.RW7), ("127.0.0.1", 0), clock)
