@@ -91,6 +91,7 @@ def child_compile(args: argparse.Namespace) -> dict[str, Any]:
         ("HOG", "latsim.sensing.hog"),
         ("lae-blend", "latsim.execution.switching"),
         ("ALAE estimator", "latsim.calibration.online"),
+        ("k-NN policy", "latsim.policy"),
     ):
         compile_kernels = getattr(importlib.import_module(module), "compile_kernels", None)
         t1 = time.perf_counter()

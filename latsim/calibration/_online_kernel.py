@@ -10,8 +10,9 @@ whole on random drives):
 - the same expressions in the same order (numba does not reassociate or contract into
   fused multiply-adds without ``fastmath``, which is off);
 - the squared residuals of a cell summed as numpy's ``add.reduce`` sums a contiguous run:
-  pairwise (:func:`_pairwise`, numpy's ``pairwise_sum``: eight accumulators up to 128
-  numbers, halves cut at a multiple of eight above), after numpy's initial 0;
+  pairwise (:func:`latsim._pairwise_kernel.pairwise`, numpy's ``pairwise_sum``: eight
+  accumulators up to 128 numbers, halves cut at a multiple of eight above), after numpy's
+  initial 0;
 - the projection on the decay (numpy's ``einsum("lka,k->la")``) and the three squared
   projections summed in order, from 0;
 - the decay (numpy's ``exp``, whose vectorised form differs from libm's in the last bit)
@@ -31,91 +32,10 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from latsim._pairwise_kernel import pairwise as _pairwise
+
 Floats = npt.NDArray[np.float64]
 Ints = npt.NDArray[np.int64]
-
-_BLOCK = 128
-"""numpy's ``PW_BLOCKSIZE``."""
-
-
-@njit(cache=True)
-def _block(a: Floats, start: int, n: int) -> float:  # pragma: no cover - compiled
-    """numpy's ``pairwise_sum`` of ``a[start:start + n]`` for ``n <= 128`` (no split)."""
-    if n < 8:
-        res = -0.0
-        for i in range(start, start + n):
-            res += a[i]
-        return res
-    r0 = a[start]
-    r1 = a[start + 1]
-    r2 = a[start + 2]
-    r3 = a[start + 3]
-    r4 = a[start + 4]
-    r5 = a[start + 5]
-    r6 = a[start + 6]
-    r7 = a[start + 7]
-    i = 8
-    end = n - (n % 8)
-    while i < end:
-        b = start + i
-        r0 += a[b]
-        r1 += a[b + 1]
-        r2 += a[b + 2]
-        r3 += a[b + 3]
-        r4 += a[b + 4]
-        r5 += a[b + 5]
-        r6 += a[b + 6]
-        r7 += a[b + 7]
-        i += 8
-    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < n:
-        res += a[start + i]
-        i += 1
-    return float(res)
-
-
-@njit(cache=True)
-def _pairwise(a: Floats, n: int, stack: Ints, partial: Floats) -> float:  # pragma: no cover
-    """numpy's ``pairwise_sum`` of ``a[:n]`` (unit stride): blocks of at most 128 summed by
-    :func:`_block`, a longer run split at half its length rounded down to a multiple of 8
-    and the halves' sums added, left + right. numpy recurses; this walks the same tree
-    with an explicit stack (numba's disk cache does not keep recursive functions):
-    *stack* ``(depth, 3)`` rows of (start, length, halves done), *partial* the sums of
-    finished halves, both at least ``log2(n) + 2`` long."""
-    if n <= _BLOCK:
-        return _block(a, 0, n)
-    top = 0
-    stack[0, 0] = 0
-    stack[0, 1] = n
-    stack[0, 2] = 0
-    done = 0
-    while top >= 0:
-        start = stack[top, 0]
-        m = stack[top, 1]
-        if m <= _BLOCK:
-            partial[done] = _block(a, start, m)
-            done += 1
-            top -= 1
-            continue
-        half = m // 2
-        half -= half % 8
-        stage = stack[top, 2]
-        stack[top, 2] = stage + 1
-        if stage == 0:  # the left half first
-            top += 1
-            stack[top, 0] = start
-            stack[top, 1] = half
-            stack[top, 2] = 0
-        elif stage == 1:  # then the right
-            top += 1
-            stack[top, 0] = start + half
-            stack[top, 1] = m - half
-            stack[top, 2] = 0
-        else:  # both done: their sum replaces them
-            done -= 1
-            partial[done - 1] = partial[done - 1] + partial[done]
-            top -= 1
-    return float(partial[0])
 
 
 @njit(cache=True)

@@ -5,15 +5,16 @@
 - :class:`QuantileNormalizer`: per-dimension quantile map to [-1, 1] and its exact inverse.
 - :func:`modality_weights`, :func:`scale_by_modality`: the sqrt(1/d_m) weights of the
   blocks of an :class:`~latsim.sensing.ObservationLayout`.
-- :class:`KNNPolicy`: deterministic k-NN (To = 1, Tp = 16, k = 5), saved as a directory.
+- :class:`KNNPolicy`: deterministic k-NN (To = 1, Tp = 16, k = 5), saved as a directory;
+  :func:`compile_kernels` loads its compiled query (numba) before worker processes fork.
 
 Importing this package is cheap: nothing here imports scikit-learn (the tests use it as the
-reference for the k-NN search).
+reference for the k-NN search) or numba (loaded at the first compiled query).
 """
 
 from __future__ import annotations
 
-from latsim.policy.knn import ARRAYS_FILE, POLICY_FILE, KNNPolicy
+from latsim.policy.knn import ARRAYS_FILE, POLICY_FILE, KNNPolicy, compile_kernels
 from latsim.policy.modality import (
     layout_from_dict,
     layout_to_dict,
@@ -32,6 +33,7 @@ __all__ = [
     "Observation",
     "Policy",
     "QuantileNormalizer",
+    "compile_kernels",
     "latest_observation",
     "layout_from_dict",
     "layout_to_dict",

@@ -49,6 +49,14 @@ of one query, so two cheaper searches fit it with their own ``T`` (each from the
   that block are summed once per row for that value, and the search is ``t = (|e_rest|^2 +
   sum_block (e_j - q_j)^2) - 2 e_rest.q_rest``: a product over the other ``n_rest``
   dimensions only (15 for the paper's layout). ``T = (gamma_{n+3} + gamma_{n+2}) B``.
+
+The repeated-block query runs compiled (:mod:`latsim.policy._knn_kernel`, numba, cached on
+disk; :func:`compile_kernels` before forking workers): the embedding, the search, the
+candidates' re-ranking by the rule, the tie check and the mean chunk in one call, no BLAS,
+every output bit-identical to the numpy path (which stays: for the other queries, for a
+possible tie, which ranks every row, and as the tests' oracle). Its dot products
+``e_rest.q_rest`` are summed column by column, not in BLAS's order; the bound above holds
+for any order, so ``T`` is the same.
 """
 
 from __future__ import annotations
@@ -62,6 +70,7 @@ import threading
 import zipfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -106,7 +115,29 @@ _SMALLEST_SUBNORMAL = float(np.finfo(np.float64).smallest_subnormal)
 _EPS32 = float(np.finfo(np.float32).eps)
 _SMALLEST_SUBNORMAL32 = float(np.finfo(np.float32).smallest_subnormal)
 _BLAS_LIMIT_LOCK = threading.Lock()
-"""Held while a query limits BLAS to one thread (the limit is process-wide)."""
+"""Held while a query limits BLAS to one thread (the limit is process-wide), and while a
+query reads or writes the repeated-block cache."""
+_KERNEL: ModuleType | None = None
+""":mod:`latsim.policy._knn_kernel` once :func:`_kernel` has loaded it."""
+
+
+def _kernel() -> ModuleType:
+    """:mod:`latsim.policy._knn_kernel`, imported (its kernel compiled or loaded from numba's
+    on-disk cache) on first use: numba is a heavy import that ``import latsim.policy`` does
+    not need."""
+    global _KERNEL
+    if _KERNEL is None:
+        from latsim.policy import _knn_kernel
+
+        _KERNEL = _knn_kernel
+    return _KERNEL
+
+
+def compile_kernels() -> None:
+    """Compile (or load from numba's on-disk cache) the k-NN policy's kernel now: a parent
+    calls it before forking workers, which then inherit it instead of each loading it (a
+    policy loads it at its first repeated-block query otherwise)."""
+    _kernel()
 
 
 def _numpy_blas_libraries() -> tuple[Any, ...]:
@@ -299,7 +330,26 @@ class KNNPolicy:
         self._tolerance_factor_block = 4.0 * (_gamma(obs_dim + 3, _EPS) + _gamma(obs_dim + 2, _EPS))
         self._seen_block: FloatArray | None = None
         self._block_base: FloatArray | None = None
+        self._block_sq_norm = 0.0
         self._blas_libraries = _numpy_blas_libraries()
+        # The compiled repeated-block query's constant arguments (latsim.policy._knn_kernel):
+        # only with a block and fewer candidates than rows (else every row is ranked).
+        self._kernel_ints: npt.NDArray[np.int64] | None = None
+        if self._block is not None and self._n_candidates < n_samples:
+            normalizer = observation_normalizer
+            self._kernel_embedding = np.stack(
+                [normalizer.lower, normalizer._scale, normalizer._shift, self._weights]
+            )
+            self._kernel_inverse = np.stack(
+                [action_normalizer._shift, action_normalizer._half_range, action_normalizer.lower]
+            )
+            self._kernel_rest_t = self._embedded_rest.T
+            start, stop, _ = self._block.indices(obs_dim)
+            self._kernel_ints = np.array([start, stop, self._k, self._n_candidates], np.int64)
+            # [0]: the repeated block's |q_block|^2, set with the block's base
+            self._kernel_floats = np.array(
+                [0.0, self._max_norm, self._tolerance_factor_block, self._tolerance_floor]
+            )
 
     @classmethod
     def fit(
@@ -456,9 +506,10 @@ class KNNPolicy:
                     np.square(differences, out=differences)
                     base = self._rest_sq_norms + differences.sum(axis=1)
                     self._block_base = base
+                    self._block_sq_norm = float(query_block @ query_block)
                 query_rest = query[self._rest_index]
                 values = base - 2.0 * (self._embedded_rest @ query_rest)
-                query_sq_norm = float(query_rest @ query_rest) + float(query_block @ query_block)
+                query_sq_norm = float(query_rest @ query_rest) + self._block_sq_norm
                 root_b = self._max_norm + math.sqrt(query_sq_norm)
                 tolerance = self._tolerance_factor_block * root_b * root_b + self._tolerance_floor
                 return values, tolerance
@@ -508,11 +559,76 @@ class KNNPolicy:
         found: IntArray = candidates[: self._n_candidates]
         return found, tolerance
 
+    _compiled_search = True
+    """Whether repeated-block queries run compiled (the tests set it false on a policy to
+    run its numpy path, the oracle)."""
+
+    def _compiled_query(self, vector: Any) -> tuple[IntArray, FloatArray | None] | None:
+        """The neighbours and the mean chunk (None after a possible tie: every row ranked)
+        of a repeated-block query by the compiled kernel; None for a query the numpy path
+        takes (no repeated block yet, another block, a bad or non-finite vector)."""
+        ints = self._kernel_ints
+        if ints is None or self._block_base is None or not self._compiled_search:
+            return None
+        array = np.asarray(vector, dtype=np.float64)
+        if array.shape != (self.observation_dim,):
+            return None
+        if not array.flags.c_contiguous:
+            array = np.ascontiguousarray(array)
+        kernel = _kernel()
+        query = np.empty(self.observation_dim)
+        chosen = np.empty(self._k, dtype=np.intp)
+        mean = np.empty(self._actions.shape[1:])
+        with _BLAS_LIMIT_LOCK:
+            seen = self._seen_block
+            base = self._block_base
+            if seen is None or base is None:
+                return None
+            self._kernel_floats[0] = self._block_sq_norm
+            status = kernel.predict_repeated_block(
+                array,
+                self._kernel_embedding,
+                seen,
+                base,
+                self._kernel_rest_t,
+                self._embedded,
+                self._normalised_actions,
+                self._kernel_inverse,
+                ints,
+                self._kernel_floats,
+                query,
+                chosen,
+                mean,
+            )
+        if status == kernel.DONE:
+            return chosen, mean
+        if status == kernel.TIE:
+            return self._ranked(query), None
+        return None
+
+    def _ranked(self, query: FloatArray) -> IntArray:
+        """The ``k`` neighbours of an embedded query by ranking every row."""
+        rows = np.arange(self.n_samples, dtype=np.intp)
+        result: IntArray = rows[np.lexsort((rows, self._squared_distances(None, query)))[: self._k]]
+        return result
+
+    def _mean_chunk(self, chosen: IntArray) -> FloatArray:
+        """The de-normalised mean of the normalised chunks of the rows *chosen*."""
+        # ndarray.mean without its Python wrapper: the same sum, divided by the count
+        mean = np.add.reduce(np.take(self._normalised_actions, chosen, axis=0), axis=0)
+        np.true_divide(mean, len(chosen), out=mean)
+        return self._action_normalizer.inverse_checked(mean)
+
     def neighbours(self, vector: Any) -> IntArray:
         """Training indices of the ``k`` neighbours of an observation vector, nearest first.
 
         :raises DataError: on a wrong shape or a non-finite entry.
         """
+        compiled = self._compiled_query(vector)
+        return self._numpy_neighbours(vector) if compiled is None else compiled[0]
+
+    def _numpy_neighbours(self, vector: Any) -> IntArray:
+        """:meth:`neighbours` by the numpy path."""
         query = self.embed(vector)
         if self._n_candidates < self.n_samples:
             candidates, tolerance = self._candidates(query)
@@ -522,9 +638,7 @@ class KNNPolicy:
             if squared[order[-1]] > squared[order[self._k - 1]] + tolerance:
                 found: IntArray = candidates[order[: self._k]]
                 return found
-        rows = np.arange(self.n_samples, dtype=np.intp)
-        result: IntArray = rows[np.lexsort((rows, self._squared_distances(None, query)))[: self._k]]
-        return result
+        return self._ranked(query)
 
     def predict(self, history: Sequence[Observation]) -> ActionChunk:
         """Return the mean chunk of the ``k`` neighbours of the single observation in *history*.
@@ -539,17 +653,14 @@ class KNNPolicy:
                 f"observation anchor must have shape ({self.action_dim},) like the actions, "
                 f"got {observation.anchor.shape}"
             )
-        chosen = self.neighbours(observation.vector)
-        # ndarray.mean without its Python wrapper: the same sum, divided by the count
-        mean = np.add.reduce(np.take(self._normalised_actions, chosen, axis=0), axis=0)
-        np.true_divide(mean, len(chosen), out=mean)
+        compiled = self._compiled_query(observation.vector)
+        if compiled is None:
+            mean = self._mean_chunk(self._numpy_neighbours(observation.vector))
+        else:
+            chosen, chunk = compiled
+            mean = self._mean_chunk(chosen) if chunk is None else chunk
         # an Observation's anchor is a read-only finite float64 vector, checked above
-        return ActionChunk.of_checked(
-            observation.t_obs,
-            self._dt,
-            observation.anchor,
-            self._action_normalizer.inverse_checked(mean),
-        )
+        return ActionChunk.of_checked(observation.t_obs, self._dt, observation.anchor, mean)
 
     def describe(self) -> dict[str, Any]:
         """The content of ``policy.json``: everything but the arrays themselves."""

@@ -67,6 +67,7 @@ from latsim.metrics import NUMBER_COLUMNS, SUMMARY_COLUMNS, metrics_from_trace, 
 from latsim.metrics import preload as preload_metrics
 from latsim.plant import compile_kernels as compile_plant_kernels
 from latsim.policy import ARRAYS_FILE, POLICY_FILE, KNNPolicy
+from latsim.policy import compile_kernels as compile_policy_kernels
 from latsim.provenance import code_version
 from latsim.sensing.hog import compile_kernels as compile_hog_kernels
 from latsim.sim.keys import dataset_provenance
@@ -673,6 +674,7 @@ def run_sweep(
     compile_hog_kernels()
     compile_execution_kernels()
     compile_estimator_kernels()
+    compile_policy_kernels()
     try:
         demo_keys = {spec: run_provenance(scenario, spec, None)[RUN_KEY] for spec in demos}
         processed: dict[str, ProcessedDemos] = {}

@@ -167,8 +167,12 @@ _CONCURRENT_QUERIES = """
 import threading
 import numpy as np
 from threadpoolctl import threadpool_info
-from latsim.policy import KNNPolicy
+from latsim.policy import KNNPolicy, compile_kernels
 from latsim.sensing import ObservationLayout
+
+# numba (the repeated-block kernel's, loaded when two queries repeat a block) brings scipy's
+# BLAS: loaded before counting, so the libraries compared are the same ones
+compile_kernels()
 
 def blas_threads():
     return sorted(int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas")
