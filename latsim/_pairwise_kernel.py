@@ -112,3 +112,68 @@ def scratch_depth(n: int) -> int:  # pragma: no cover - compiled
     while (1 << depth) < n:
         depth += 1
     return depth + 2
+
+
+@njit(cache=True)
+def sum_plan(n: int) -> Ints:  # pragma: no cover - compiled
+    """The tree :func:`pairwise` walks for a run of *n*, as a program for
+    :func:`planned_pairwise`: rows ``(start, length)`` push ``block_sum`` of a block, rows
+    ``(0, -1)`` replace the two newest sums by their sum (left + right). Runs of one length
+    (a policy's rows) walk the tree once here, not at every sum."""
+    depth = scratch_depth(n)
+    stack = np.empty((depth, 3), np.int64)
+    plan = np.empty((2 * (n // 8) + 2, 2), np.int64)
+    ops = 0
+    if n <= BLOCK:
+        plan[0, 0] = 0
+        plan[0, 1] = n
+        return plan[:1].copy()
+    top = 0
+    stack[0, 0] = 0
+    stack[0, 1] = n
+    stack[0, 2] = 0
+    while top >= 0:
+        start = stack[top, 0]
+        m = stack[top, 1]
+        if m <= BLOCK:
+            plan[ops, 0] = start
+            plan[ops, 1] = m
+            ops += 1
+            top -= 1
+            continue
+        half = m // 2
+        half -= half % 8
+        stage = stack[top, 2]
+        stack[top, 2] = stage + 1
+        if stage == 0:
+            top += 1
+            stack[top, 0] = start
+            stack[top, 1] = half
+            stack[top, 2] = 0
+        elif stage == 1:
+            top += 1
+            stack[top, 0] = start + half
+            stack[top, 1] = m - half
+            stack[top, 2] = 0
+        else:
+            plan[ops, 0] = 0
+            plan[ops, 1] = -1
+            ops += 1
+            top -= 1
+    return plan[:ops].copy()
+
+
+@njit(cache=True)
+def planned_pairwise(a: Floats, plan: Ints, partial: Floats) -> float:  # pragma: no cover
+    """:func:`pairwise` of ``a[:n]`` by the :func:`sum_plan` of *n* (the same additions in
+    the same order); *partial* at least :func:`scratch_depth` ``(n)`` long."""
+    done = 0
+    for op in range(plan.shape[0]):
+        length = plan[op, 1]
+        if length >= 0:
+            partial[done] = block_sum(a, plan[op, 0], length)
+            done += 1
+        else:
+            done -= 1
+            partial[done - 1] = partial[done - 1] + partial[done]
+    return float(partial[0])

@@ -44,3 +44,19 @@ def test_an_empty_or_negative_zero_run_sums_to_numpys_zero() -> None:
     assert np.float64(numba_sum(np.zeros(0), 0)).tobytes() == np.zeros(0).sum().tobytes()
     zeros = np.full(5, -0.0)
     assert np.float64(numba_sum(zeros, 5)).tobytes() == zeros.sum().tobytes()
+
+
+def test_the_planned_tree_of_every_length_up_to_700_sums_as_numpy() -> None:
+    # The k-NN kernel walks numpy's tree from a plan made once per row length.
+    rng = np.random.default_rng(11)
+    a = rng.normal(size=700) * 10.0 ** rng.uniform(-8, 8, size=700)
+    for n in range(701):
+        plan = kernel.sum_plan(n)
+        partial = np.empty(kernel.scratch_depth(max(n, 1)))
+        got = 0.0 + kernel.planned_pairwise(a, plan, partial)
+        assert np.float64(got).tobytes() == a[:n].sum().tobytes(), n
+        leaves = plan[plan[:, 1] >= 0]
+        # the leaves tile the run in order, none longer than numpy's block
+        assert leaves[:, 1].sum() == n
+        assert (leaves[:, 1] <= kernel.BLOCK).all()
+        assert (np.cumsum(leaves[:, 1])[:-1] == leaves[1:, 0]).all()

@@ -56,7 +56,9 @@ candidates' re-ranking by the rule, the tie check and the mean chunk in one call
 every output bit-identical to the numpy path (which stays: for the other queries, for a
 possible tie, which ranks every row, and as the tests' oracle). Its dot products
 ``e_rest.q_rest`` are summed column by column, not in BLAS's order; the bound above holds
-for any order, so ``T`` is the same.
+for any order, so ``T`` is the same. The rule's distances it computes as numpy does, with
+the partial sums of numpy's pairwise tree that lie inside the block summed once per block
+value.
 """
 
 from __future__ import annotations
@@ -350,6 +352,14 @@ class KNNPolicy:
             self._kernel_floats = np.array(
                 [0.0, self._max_norm, self._tolerance_factor_block, self._tolerance_floor]
             )
+            # numpy's pairwise tree of a row (set at the first compiled query) and the state
+            # of the block value it was prepared for (prepare_block)
+            self._kernel_plan: npt.NDArray[np.int64] | None = None
+            self._kernel_cached: npt.NDArray[np.int64] | None = None
+            self._kernel_leaves = 0
+            self._kernel_prepared: FloatArray | None = None
+            self._kernel_raw_block: FloatArray | None = None
+            self._kernel_leaf_sums: FloatArray | None = None
 
     @classmethod
     def fit(
@@ -576,7 +586,6 @@ class KNNPolicy:
         if not array.flags.c_contiguous:
             array = np.ascontiguousarray(array)
         kernel = _kernel()
-        query = np.empty(self.observation_dim)
         chosen = np.empty(self._k, dtype=np.intp)
         mean = np.empty(self._actions.shape[1:])
         with _BLAS_LIMIT_LOCK:
@@ -584,26 +593,48 @@ class KNNPolicy:
             base = self._block_base
             if seen is None or base is None:
                 return None
-            self._kernel_floats[0] = self._block_sq_norm
+            if self._kernel_plan is None:
+                start, stop = int(ints[0]), int(ints[1])
+                self._kernel_plan, self._kernel_cached, self._kernel_leaves = kernel.block_plan(
+                    self.observation_dim, start, stop
+                )
+            plan, cached = self._kernel_plan, self._kernel_cached
+            if self._kernel_prepared is not base:
+                # once per repeated block value: its raw values and every row's rule sums
+                # over the leaves of numpy's pairwise tree inside the block
+                raw = np.empty(len(seen))
+                leaf_sums = np.empty((self.n_samples, self._kernel_leaves))
+                prepared = kernel.prepare_block(
+                    array, self._kernel_embedding, seen, self._embedded, ints, plan, cached,
+                    raw, leaf_sums,
+                )  # fmt: skip
+                if prepared != kernel.DONE:
+                    return None
+                self._kernel_prepared = base
+                self._kernel_raw_block = raw
+                self._kernel_leaf_sums = leaf_sums
+                self._kernel_floats[0] = self._block_sq_norm
             status = kernel.predict_repeated_block(
                 array,
                 self._kernel_embedding,
-                seen,
+                self._kernel_raw_block,
                 base,
                 self._kernel_rest_t,
                 self._embedded,
+                plan,
+                cached,
+                self._kernel_leaf_sums,
                 self._normalised_actions,
                 self._kernel_inverse,
                 ints,
                 self._kernel_floats,
-                query,
                 chosen,
                 mean,
             )
         if status == kernel.DONE:
             return chosen, mean
         if status == kernel.TIE:
-            return self._ranked(query), None
+            return self._ranked(self.embed(array)), None
         return None
 
     def _ranked(self, query: FloatArray) -> IntArray:

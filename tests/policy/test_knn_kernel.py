@@ -106,7 +106,9 @@ def test_compiled_queries_answer_as_the_numpy_path(
     image = observations[rng.integers(n_rows)][block].copy()
     for step in range(seed % 12 + 2):
         kind = data.draw(
-            st.sampled_from(["same", "new block", "training row", "far", "tiny", "huge", "zero"])
+            st.sampled_from(
+                ["same", "new block", "training row", "far", "tiny", "huge", "zero", "-0.0"]
+            )
         )
         row = observations[rng.integers(n_rows)]
         query = row + 1e-3 * rng.normal(size=layout.dim) * np.abs(row)
@@ -124,6 +126,8 @@ def test_compiled_queries_answer_as_the_numpy_path(
         elif kind == "zero":
             query = np.zeros(layout.dim)
             image = query[block].copy()
+        elif kind == "-0.0":  # other bits, the same values: the block still repeats
+            image = np.where(image == 0.0, -image, image)
         for repeat in range(2):  # the second query with this block takes the compiled path
             query[block] = image
             assert_same_answers(fast, oracle, query, 0.1 * step + 0.6 * repeat)
@@ -223,3 +227,81 @@ def test_a_non_finite_or_misshapen_vector_still_raises_the_numpy_path_s_error() 
     # a strided view is made contiguous for the kernel
     wide = np.repeat(query, 2)[::2]
     assert same_bytes(fast.neighbours(wide), fast.neighbours(query))
+
+
+def gamma(m: int) -> float:
+    mu = m * np.finfo(np.float64).eps / 2.0
+    return float(mu / (1.0 - mu))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([(3, 40), (9, 120), (15, 615)]))
+def test_the_kernel_ranks_rows_whose_distances_differ_only_by_rounding_as_numpy(
+    seed: int, shape: tuple[int, int]
+) -> None:
+    # Rows near the query whose squared differences are one multiset in other orders (in the
+    # first leaf of numpy's pairwise tree, and half of them in a leaf inside the block too):
+    # their exact distances are equal, numpy's rounded sums differ in the last bits, and
+    # only numpy's own summation order ranks them as numpy does. Far rows make the
+    # candidates' boundary clear, so the kernel decides (no tie fallback). The embedding is
+    # the identity.
+    n_rest, n = shape
+    rng = np.random.default_rng(seed)
+    kernel = knn_module._kernel()
+    block_start, block_stop = n_rest, n
+    plan, cached, leaves = kernel.block_plan(n, block_start, block_stop)
+    first_leaf = int(plan[0, 1])
+    pattern = rng.normal(size=first_leaf) * 10.0 ** rng.uniform(-6, 6, size=first_leaf)
+    query = np.zeros(n)
+    query[block_start:] = rng.normal(size=n - block_start)
+    near = 12
+    rows = np.empty((near + 40, n))
+    # and a leaf inside the block (summed once per block value), where there is one
+    inside = [int(op) for op in np.flatnonzero(cached >= 0)]
+    start, length = (int(plan[inside[0], 0]), int(plan[inside[0], 1])) if inside else (0, 0)
+    pattern_inside = rng.normal(size=length) * 10.0 ** rng.uniform(-6, 6, size=length)
+    for i in range(near):
+        rows[i] = query
+        rows[i, :first_leaf] += rng.permutation(pattern) * rng.choice([-1.0, 1.0], first_leaf)
+        if i % 2:
+            rows[i, start : start + length] += rng.permutation(pattern_inside)
+    rows[near:] = query + 1e9 * (1.0 + rng.random((40, n)))
+    rows = rows[rng.permutation(len(rows))]
+    rows.setflags(write=False)
+    k = int(rng.integers(1, 8))
+    m = k + 16
+    rest = rows[:, :n_rest]
+    block = rows[:, block_start:] - query[block_start:]
+    base = np.einsum("ij,ij->i", rest, rest) + np.square(block).sum(axis=1)
+    embedding = np.stack([np.zeros(n), np.ones(n), np.zeros(n), np.ones(n)])
+    seen = query[block_start:].copy()
+    ints = np.array([block_start, block_stop, k, m], np.int64)
+    raw = np.empty(n - block_start)
+    leaf_sums = np.empty((len(rows), leaves))
+    status = kernel.prepare_block(query, embedding, seen, rows, ints, plan, cached, raw, leaf_sums)
+    assert status == kernel.DONE
+    max_norm = float(np.sqrt(np.max(np.einsum("ij,ij->i", rows, rows))))
+    floats = np.array(
+        [
+            float(seen @ seen),
+            max_norm,
+            4.0 * (gamma(n + 3) + gamma(n + 2)),
+            8.0 * n * float(np.finfo(np.float64).smallest_subnormal),
+        ]
+    )
+    actions = rng.normal(size=(len(rows), 2, 3))
+    actions.setflags(write=False)
+    inverse = np.stack([np.zeros(3), np.ones(3), np.zeros(3)])
+    chosen = np.empty(k, np.int64)
+    out = np.empty((2, 3))
+    status = kernel.predict_repeated_block(
+        query, embedding, raw, base, np.ascontiguousarray(rest.T), rows, plan, cached,
+        leaf_sums, actions, inverse, ints, floats, chosen, out,
+    )  # fmt: skip
+    assert status == kernel.DONE
+    squared = np.square(rows - query).sum(axis=1)
+    index = np.arange(len(rows))
+    expected = index[np.lexsort((index, squared))][:k]
+    assert chosen.tolist() == expected.tolist()
+    mean = np.add.reduce(np.take(actions, expected, axis=0), axis=0) / k
+    assert same_bytes(out, mean)
