@@ -1,6 +1,7 @@
 """The compiled part of :class:`~latsim.policy.KNNPolicy`: one query of the repeated-block
 search, from the raw observation vector to the de-normalised mean chunk (numba, cached on
-disk, explicit signatures: the vector is a C-contiguous float64 array, read-only or not).
+disk, explicit signatures: the vector is a read-only C-contiguous float64 array, as an
+:class:`~latsim.policy.Observation`'s).
 
 :func:`predict_repeated_block` is the numpy path of ``KNNPolicy.predict`` when the query's
 largest block repeats the previous query's (a rollout without camera: its HOG block is a
@@ -69,9 +70,9 @@ def _array(ndim: int, dtype: types.Type = types.float64, *, readonly: bool = Fal
     return types.Array(dtype, ndim, "C", readonly=readonly)
 
 
-def _prepare_signature(vector_readonly: bool) -> Signature:
+def _prepare_signature() -> Signature:
     return types.int64(
-        _array(1, readonly=vector_readonly),  # vector (n,)
+        _array(1, readonly=True),  # vector (n,)
         _array(2),  # embedding (4, n): lower, scale, shift, weight
         _array(1),  # seen: the repeated block, embedded (block_stop - block_start,)
         _array(2, readonly=True),  # embedded (N, n)
@@ -83,9 +84,9 @@ def _prepare_signature(vector_readonly: bool) -> Signature:
     )
 
 
-def _query_signature(vector_readonly: bool) -> Signature:
+def _query_signature() -> Signature:
     return types.int64(
-        _array(1, readonly=vector_readonly),  # vector (n,)
+        _array(1, readonly=True),  # vector (n,)
         _array(2),  # embedding (4, n): lower, scale, shift, weight
         _array(1),  # the block, raw, as prepare_block wrote it
         _array(1),  # base (N,)
@@ -112,7 +113,7 @@ def _embedded(vector: Floats, embedding: Floats, j: int) -> float:  # pragma: no
     )
 
 
-@njit([_prepare_signature(True), _prepare_signature(False)], cache=True)
+@njit(_prepare_signature(), cache=True)
 def prepare_block(  # pragma: no cover - compiled
     vector: Floats,
     embedding: Floats,
@@ -155,7 +156,7 @@ def prepare_block(  # pragma: no cover - compiled
     return DONE
 
 
-@njit([_query_signature(True), _query_signature(False)], cache=True)
+@njit(_query_signature(), cache=True)
 def predict_repeated_block(  # pragma: no cover - compiled
     vector: Floats,
     embedding: Floats,

@@ -585,6 +585,9 @@ class KNNPolicy:
             return None
         if not array.flags.c_contiguous:
             array = np.ascontiguousarray(array)
+        if array.flags.writeable:  # the kernel's one signature: an Observation's vector
+            array = array.view()
+            array.flags.writeable = False
         kernel = _kernel()
         chosen = np.empty(self._k, dtype=np.intp)
         mean = np.empty(self._actions.shape[1:])
