@@ -105,7 +105,7 @@ def _query_signature() -> Signature:
 
 
 @njit(cache=True)
-def _embedded(vector: Floats, embedding: Floats, j: int) -> float:  # pragma: no cover
+def _embed_one(vector: Floats, embedding: Floats, j: int) -> float:  # pragma: no cover
     """``transform_checked`` and the modality weight of ``vector[j]``, as numpy computes
     them element by element."""
     return float(
@@ -136,7 +136,7 @@ def prepare_block(  # pragma: no cover - compiled
     for j in range(block_start, block_stop):
         if not math.isfinite(vector[j]):
             return NOT_FINITE
-        if _embedded(vector, embedding, j) != seen[j - block_start]:
+        if _embed_one(vector, embedding, j) != seen[j - block_start]:
             return NEW_BLOCK
     for j in range(block_start, block_stop):
         raw[j - block_start] = vector[j]
@@ -191,7 +191,7 @@ def predict_repeated_block(  # pragma: no cover - compiled
         if length > 0 and cached[op] < 0:
             start = plan[op, 0]
             for j in range(start, start + length):
-                query[j] = _embedded(vector, embedding, j)
+                query[j] = _embed_one(vector, embedding, j)
     n_rest = rest_t.shape[0]
     query_rest = np.empty(n_rest)
     c = 0

@@ -516,10 +516,10 @@ class KNNPolicy:
                     np.square(differences, out=differences)
                     base = self._rest_sq_norms + differences.sum(axis=1)
                     self._block_base = base
-                    self._block_sq_norm = float(query_block @ query_block)
+                    self._block_sq_norm = float(query_block @ query_block)  # for the kernel
                 query_rest = query[self._rest_index]
                 values = base - 2.0 * (self._embedded_rest @ query_rest)
-                query_sq_norm = float(query_rest @ query_rest) + self._block_sq_norm
+                query_sq_norm = float(query_rest @ query_rest) + float(query_block @ query_block)
                 root_b = self._max_norm + math.sqrt(query_sq_norm)
                 tolerance = self._tolerance_factor_block * root_b * root_b + self._tolerance_floor
                 return values, tolerance
@@ -608,9 +608,16 @@ class KNNPolicy:
                 raw = np.empty(len(seen))
                 leaf_sums = np.empty((self.n_samples, self._kernel_leaves))
                 prepared = kernel.prepare_block(
-                    array, self._kernel_embedding, seen, self._embedded, ints, plan, cached,
-                    raw, leaf_sums,
-                )  # fmt: skip
+                    array,
+                    self._kernel_embedding,
+                    seen,
+                    self._embedded,
+                    ints,
+                    plan,
+                    cached,
+                    raw,
+                    leaf_sums,
+                )
                 if prepared != kernel.DONE:
                     return None
                 self._kernel_prepared = base
