@@ -32,6 +32,19 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
+def steal_seconds() -> float | None:
+    """CPU time the hypervisor has taken from this VM's vCPUs since boot, all vCPUs
+    summed (``steal`` of ``/proc/stat``, in s); ``None`` where the kernel does not say."""
+    try:
+        with open("/proc/stat", encoding="ascii") as stat:
+            fields = stat.readline().split()
+    except OSError:
+        return None
+    if len(fields) < 9 or fields[0] != "cpu":
+        return None
+    return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+
+
 def python_loop_seconds() -> float:
     """Seconds for a 10-million-step pure-Python integer loop: a yardstick for the machine
     (this VM's host changes speed by up to 2x within minutes, so figures name it)."""

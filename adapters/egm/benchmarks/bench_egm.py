@@ -59,7 +59,7 @@ from latsim_egm.transport import EgmServer
 
 ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from _report import machine, python_loop_seconds, write_section  # noqa: E402
+from _report import machine, python_loop_seconds, steal_seconds, write_section  # noqa: E402
 
 
 class BusyPolicy:
@@ -157,7 +157,9 @@ def bench(
     watcher = threading.Thread(target=stop_with_the_controller, daemon=True)
     watcher.start()
     try:
+        stolen_before = steal_seconds()
         result = runner.run()
+        stolen_after = steal_seconds()
         for warning in runner.warnings:
             print(f"warning: {warning}", file=sys.stderr)
         if result.metadata["reason"] != "stopped":
@@ -180,6 +182,11 @@ def bench(
     stamped = bool(np.isfinite(waited).any())
     queued = int(np.sum(waited > 1.0)) if stamped else -1
     longest = f"{np.nanmax(waited):.2f}" if stamped else "n/a"
+    stolen = (
+        f"{(stolen_after - stolen_before) * 1e3:.0f}"
+        if stolen_before is not None and stolen_after is not None
+        else "n/a"
+    )
     # from the kernel's arrival stamp: adds the wake-up (select to recvfrom) to the service
     arrival = (
         " | ".join(f"{v:.3f}" for v in np.nanpercentile(waited + service, [50, 99]))
@@ -191,7 +198,7 @@ def bench(
         f"{worst:.3f} | {meta['superseded']} | {vc['samples_without_reply']} | "
         f"{vc['runner_misses']} | {vc['controller_misses']} | {vc['late_sends']} | "
         f"{vc['skipped_samples']} | {vc['max_send_lateness_s'] * 1e3:.2f} | {queued} | "
-        f"{longest} | {meta['inferences']} | {arrival} |",
+        f"{longest} | {meta['inferences']} | {arrival} | {stolen} |",
         startup,
     )
 
@@ -319,8 +326,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             "| sample rate | duration | replies | p50 ms | p99 ms | max ms | superseded | "
             "samples without reply | runner misses | controller misses | VC late sends | "
             "VC skipped | VC max lateness ms | runner waits > 1 ms | runner max wait ms | "
-            "inferences | arrival to reply p50 ms | arrival to reply p99 ms |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "inferences | arrival to reply p50 ms | arrival to reply p99 ms | host steal ms |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         # the label only: the kind itself goes to the runner (a label passed as the kind was
         # how session 5's figures ran on the thread worker while saying "process")
@@ -390,7 +397,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "runner's socket (kernel stamp to `recvfrom`), and the longest. Arrival to "
                 "reply: from the kernel's arrival stamp to just after `sendto`, so it adds "
                 "the runner's wake-up from `select` (on this VM mostly the host's latency in "
-                "resuming a halted vCPU) to the service time.  \n"
+                "resuming a halted vCPU) to the service time. Host steal: CPU time the "
+                "hypervisor took from this VM's two vCPUs during the row (``/proc/stat``; "
+                "10 ms ticks), the host's share in the tail.  \n"
                 "Target (issue 12): p99 under 0.5 ms and no missed cycle at 4 ms."
                 + (
                     "  \n**Smoke run** (shorter than the issue's 60 s, and the load average "
