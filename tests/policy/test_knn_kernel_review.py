@@ -1,0 +1,45 @@
+"""Review of the compiled repeated-block query (latsim.policy._knn_kernel): cases where it
+does not answer as the numpy path, the oracle."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from latsim.policy import KNNPolicy
+from latsim.sensing import ObservationLayout
+
+
+def test_a_shallow_copy_s_kernel_answers_as_the_numpy_path_after_the_original_moves_on() -> None:
+    # copy.copy shares the policy's _kernel_floats array, whose [0] (the repeated block's
+    # |q_block|^2, in the tie check's tolerance) each prepare_block overwrites in place: the
+    # original preparing a small block leaves the copy's huge block with a tolerance far
+    # below the proof's, so the copy returns candidates the rule does not choose.
+    # (Before the kernel a shallow copy shared no mutable state: attributes are rebound.)
+    rng = np.random.default_rng(22)
+    layout = ObservationLayout.of(("a", 3), ("img", 40), anchor="a")
+    observations = rng.normal(size=(200, 43))
+    observations[:, 3:] = rng.normal(size=40)  # one training image, as without camera
+    actions = rng.normal(size=(200, 3, 2))
+    original = KNNPolicy.fit(observations, actions, layout, k=5)
+    duplicate = copy.copy(original)
+    oracle = KNNPolicy.fit(observations, actions, layout, k=5)
+    oracle._compiled_search = False
+    huge = observations[0].copy()
+    huge[3:] = 1e8 * rng.normal(size=40)
+    small = observations[0].copy()
+    for _ in range(3):
+        vector = huge.copy()
+        vector[:3] = rng.normal(size=3)
+        assert duplicate.neighbours(vector).tolist() == oracle.neighbours(vector).tolist()
+    for _ in range(3):  # the original, with its own (small) repeated block
+        vector = small.copy()
+        vector[:3] = rng.normal(size=3)
+        original.neighbours(vector)
+    answers = []
+    for _ in range(3):
+        vector = huge.copy()
+        vector[:3] = rng.normal(size=3)
+        answers.append((duplicate.neighbours(vector).tolist(), oracle.neighbours(vector).tolist()))
+    assert [fast for fast, _ in answers] == [slow for _, slow in answers]
