@@ -43,3 +43,27 @@ def test_a_shallow_copy_s_kernel_answers_as_the_numpy_path_after_the_original_mo
         vector[:3] = rng.normal(size=3)
         answers.append((duplicate.neighbours(vector).tolist(), oracle.neighbours(vector).tolist()))
     assert [fast for fast, _ in answers] == [slow for _, slow in answers]
+
+
+def test_the_compiled_mean_of_one_number_chunks_is_numpy_s_for_k_of_8_or_more() -> None:
+    # Chunks of shape (Tp, d) = (1, 1): numpy's add.reduce over the k neighbours then runs
+    # along one contiguous axis, i.e. pairwise_sum with eight accumulators once k >= 8; the
+    # kernel adds the k chunks in order from 0 (right only while Tp * d > 1 or k < 8).
+    from latsim.policy import Observation
+
+    rng = np.random.default_rng(3)
+    layout = ObservationLayout.of(("a", 3), ("img", 40), anchor="a")
+    observations = rng.normal(size=(120, 43))
+    actions = rng.normal(size=(120, 1, 1)) * 10.0 ** rng.uniform(-5, 5, size=(120, 1, 1))
+    fast = KNNPolicy.fit(observations, actions, layout, k=9)
+    oracle = KNNPolicy.fit(observations, actions, layout, k=9)
+    oracle._compiled_search = False
+    anchor = np.zeros(1)
+    vector = observations[0].copy()
+    fast_bytes, oracle_bytes = [], []
+    for step in range(20):
+        vector[:3] = rng.normal(size=3)
+        observation = Observation(0.1 * step, vector.copy(), anchor)
+        fast_bytes.append(fast.predict([observation]).actions.tobytes())
+        oracle_bytes.append(oracle.predict([observation]).actions.tobytes())
+    assert fast_bytes == oracle_bytes
