@@ -67,3 +67,23 @@ def test_the_compiled_mean_of_one_number_chunks_is_numpy_s_for_k_of_8_or_more() 
         fast_bytes.append(fast.predict([observation]).actions.tobytes())
         oracle_bytes.append(oracle.predict([observation]).actions.tobytes())
     assert fast_bytes == oracle_bytes
+
+
+def test_compile_kernels_leaves_nothing_for_a_forked_worker_to_compile() -> None:
+    # compile_kernels imports latsim.policy._knn_kernel (prepare_block and
+    # predict_repeated_block have signatures, so they are ready), but block_plan calls the
+    # lazily typed sum_plan from Python: every forked worker loads (or, with a cold cache,
+    # compiles) it at its first repeated-block query.
+    import subprocess
+    import sys
+
+    code = (
+        "from latsim.policy import compile_kernels\n"
+        "compile_kernels()\n"
+        "from latsim.policy import _knn_kernel as k\n"
+        "print(len(k.sum_plan.signatures))\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    )
+    assert result.stdout.strip() == "1"
