@@ -29,6 +29,9 @@ policies; numba neither reassociates nor contracts into fused multiply-adds with
   :meth:`KNNPolicy._search_values` does;
 - the mean chunk: ``np.add.reduce`` over the neighbours (from 0, in order, nearest first),
   true division by ``k``, then ``inverse_checked``'s ``(x + shift) * half_range + lower``.
+  That is numpy's order when a chunk holds more than one number (the reduction is then the
+  outer loop); for chunks of one number numpy sums the neighbours pairwise, and the policy
+  averages them with numpy instead.
 
 The repeated block is recognised by its raw values: a block ``==`` to the one
 :func:`prepare_block` kept embeds to values ``==`` to the numpy path's ``seen`` block (the

@@ -139,7 +139,9 @@ def compile_kernels() -> None:
     """Compile (or load from numba's on-disk cache) the k-NN policy's kernel now: a parent
     calls it before forking workers, which then inherit it instead of each loading it (a
     policy loads it at its first repeated-block query otherwise)."""
-    _kernel()
+    kernel = _kernel()
+    # block_plan calls it from Python at a policy's first compiled query: compiled here too
+    kernel.sum_plan(1)
 
 
 def _numpy_blas_libraries() -> tuple[Any, ...]:
@@ -574,8 +576,9 @@ class KNNPolicy:
     run its numpy path, the oracle)."""
 
     def _compiled_query(self, vector: Any) -> tuple[IntArray, FloatArray | None] | None:
-        """The neighbours and the mean chunk (None after a possible tie: every row ranked)
-        of a repeated-block query by the compiled kernel; None for a query the numpy path
+        """The neighbours and the mean chunk (None after a possible tie, every row ranked,
+        or for chunks of one number: the caller averages them) of a repeated-block query by
+        the compiled kernel; None for a query the numpy path
         takes (no repeated block yet, another block, a bad or non-finite vector)."""
         ints = self._kernel_ints
         if ints is None or self._block_base is None or not self._compiled_search:
@@ -623,7 +626,11 @@ class KNNPolicy:
                 self._kernel_prepared = base
                 self._kernel_raw_block = raw
                 self._kernel_leaf_sums = leaf_sums
-                self._kernel_floats[0] = self._block_sq_norm
+                # a new array, not written in place: a shallow copy of the policy shares
+                # the old one, and its tolerance must stay its own block's
+                floats = self._kernel_floats.copy()
+                floats[0] = self._block_sq_norm
+                self._kernel_floats = floats
             status = kernel.predict_repeated_block(
                 array,
                 self._kernel_embedding,
@@ -642,7 +649,9 @@ class KNNPolicy:
                 mean,
             )
         if status == kernel.DONE:
-            return chosen, mean
+            # one number per chunk: numpy's add.reduce then runs along that one contiguous
+            # axis, summing pairwise (from k = 8 on), not chunk after chunk as the kernel does
+            return chosen, (mean if mean.size > 1 else None)
         if status == kernel.TIE:
             return self._ranked(self.embed(array)), None
         return None
