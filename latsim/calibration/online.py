@@ -280,27 +280,13 @@ class OnlineLatencyEstimator:
 
     def add_feedback_array(self, t_s: float, pose: FloatArray) -> None:
         """:meth:`add_feedback` of a 1-D float64 array's first three numbers (the same
-        checks, errors and state, those of :meth:`add_feedback_xyz` when it has three): in
-        one call, for an executor's per-cycle path."""
+        checks, errors and state): :meth:`add_feedback_xyz` when it has three."""
         values = pose[:3].tolist()
-        if len(values) != 3:
+        if len(values) == 3:
+            x, y, z = values
+            self.add_feedback_xyz(t_s, x, y, z)
+        else:
             self.add_feedback(t_s, pose[:3])
-            return
-        x, y, z = values
-        if not (t_s >= self._last_fb_t and (t_s + x + y + z) * 0.0 == 0.0):
-            self.add_feedback(t_s, (x, y, z))  # raises the check's error
-            return
-        # _add_feedback, inline
-        self._last_fb_t = t_s
-        times = self._fb_t
-        times.append(t_s)
-        self._fb_x.append((x, y, z))
-        horizon = t_s - self._keep_s
-        while len(times) > 2 and times[1] < horizon:
-            times.popleft()
-            self._fb_x.popleft()
-        if t_s >= self._next_fit:
-            self._fit_due(t_s)
 
     # -- internals -------------------------------------------------------------------------
 

@@ -203,19 +203,9 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         self._last_tau = tau
         return tau
 
-    def on_feedback(self, t_capture: float, pose: FloatArray, now: float) -> None:
-        # ExecutorBase.on_feedback and _feedback in one call (the per-cycle path)
-        if not now >= self._last_now:
-            self._advance(now, "on_feedback")
-        self._last_now = now
-        if type(pose) is np.ndarray and pose.ndim == 1 and pose.dtype == _FLOAT64:
-            self._add_feedback_array(t_capture, pose)
-        else:
-            self.estimator.add_feedback(t_capture, pose[:3])
-
     def _feedback(self, t_capture: float, pose: FloatArray, now: float) -> None:
         if type(pose) is np.ndarray and pose.ndim == 1 and pose.dtype == _FLOAT64:
-            self.estimator.add_feedback_array(t_capture, pose)
+            self._add_feedback_array(t_capture, pose)
         else:
             self.estimator.add_feedback(t_capture, pose[:3])
 

@@ -1,5 +1,6 @@
-"""``alae``'s ``command`` and ``on_feedback`` (issue 14): ``ExecutorBase``'s methods with
-``_next``, the estimator's feeding and the feedback hand-over inlined. Commands, deltas and
+"""``alae``'s ``command`` and ``on_feedback`` (issue 14): ``ExecutorBase.command`` with
+``_next`` and the estimator's feeding inlined, and the pose handed over as an array
+(``add_feedback_array``). Commands, deltas and
 every fit of the estimator must be those of the composed form they replaced, bit for bit:
 ``ExecutorBase.command`` (through ``_next``) followed by ``add_command_array`` of the
 command's target, and ``ExecutorBase.on_feedback`` handing ``add_feedback_xyz`` the pose's
