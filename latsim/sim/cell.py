@@ -155,7 +155,7 @@ class Cell:
         a simulated second)."""
         env, clock, plant, realtime = self.env, self.clock, self.plant, self.realtime
         sensors, device, feedback_row = self.sensors, self.device, self._feedback_row
-        feedback_write, capture_pose = self._feedback_write, sensors.capture_pose
+        capture_pose = sensors.capture_pose
         timeout_ticks, dwell = self._timeout_ticks, self._dwell_s
         start = self._start_tcp
         # Plant.set_setpoint_trusted's own call, one layer less per cycle
@@ -175,26 +175,7 @@ class Cell:
                 self._finish(False, stop.t_s, "protective-stop")
                 return
             position = plant.position
-            # the feedback row (_feedback_row, inline: this runs every cycle)
-            x, y, z = position
-            stud, force, normal_force, phase, seated, contacts = plant.readout
-            feedback_write(
-                (
-                    now,
-                    x,
-                    y,
-                    z,
-                    stud[0],
-                    stud[1],
-                    stud[2],
-                    force[0],
-                    force[1],
-                    force[2],
-                    normal_force,
-                    phase,
-                    seated,
-                )
-            )
+            _, force, normal_force, _, seated, contacts = feedback_row(now, position)
             capture_pose(now, position)
             if self.onset_s is None and (float(np.linalg.norm(np.array(position) - start)) > 0.001):
                 self.onset_s = now
