@@ -596,6 +596,9 @@ def encode_sensor(message: SensorMessage, robotware: RobotWare) -> bytes:
     return data
 
 
+_CORRECTION = int(MessageType.CORRECTION)
+
+
 class CorrectionEncoder:
     """The session's reply, fast: one reused protobuf EgmSensor, cleared and set per call.
 
@@ -619,7 +622,7 @@ class CorrectionEncoder:
         header = msg.header
         header.seqno = seqno
         header.tm = tm
-        header.mtype = 3  # MessageType.CORRECTION
+        header.mtype = _CORRECTION
         cartesian = msg.planned.cartesian
         p = cartesian.pos
         p.x, p.y, p.z = pos

@@ -154,10 +154,8 @@ class SafetyFilter:
                 reasons.append("step-limit")
         for r in reasons:
             self._count(r)
-        self._last = position
-        self._last_t = now
-        reason_text = "+".join(reasons) if reasons else ""
-        return Decision(CartesianPose(position, target.orientation), reason_text, False)
+        self._remember(position, now)
+        return Decision(CartesianPose(position, target.orientation), "+".join(reasons), False)
 
     def _remember(self, position: Vec3, now: float) -> None:
         self._last = position
