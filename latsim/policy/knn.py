@@ -576,10 +576,10 @@ class KNNPolicy:
     run its numpy path, the oracle)."""
 
     def _compiled_query(self, vector: Any) -> tuple[IntArray, FloatArray | None] | None:
-        """The neighbours and the mean chunk (None after a possible tie, every row ranked,
-        or for chunks of one number: the caller averages them) of a repeated-block query by
-        the compiled kernel; None for a query the numpy path
-        takes (no repeated block yet, another block, a bad or non-finite vector)."""
+        """The neighbours and the mean chunk of a repeated-block query by the compiled
+        kernel; the chunk is None after a possible tie (every row ranked) and for chunks of
+        one number (the caller averages those). None for a query the numpy path takes (no
+        repeated block yet, another block, a bad or non-finite vector)."""
         ints = self._kernel_ints
         if ints is None or self._block_base is None or not self._compiled_search:
             return None

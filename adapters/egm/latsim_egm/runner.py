@@ -252,9 +252,9 @@ class EgmRunner:
         self.worker_startup_s: float | None = None
         """Wall seconds the worker took to start and load the policy (:meth:`prepare`)."""
         self.warnings: list[str] = []
+        """What the run could not do as configured (e.g. real-time priority refused)."""
         self.warm_ups = 0
         """Warm-ups of the reply path in the last run (:class:`ReplyPathWarmUp`)."""
-        """What the run could not do as configured (e.g. real-time priority refused)."""
 
     @property
     def session(self) -> EgmSession:
