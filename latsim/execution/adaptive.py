@@ -20,7 +20,7 @@ import numpy as np
 from latsim.calibration.online import OnlineEstimatorParams, OnlineLatencyEstimator
 from latsim.chunk import FloatArray
 from latsim.errors import ConfigError
-from latsim.execution.base import Target, TargetProjection
+from latsim.execution.base import TargetProjection
 from latsim.execution.buffer import TIME_TOLERANCE
 from latsim.execution.command import Command, CommandReason, Workspace, make_command
 from latsim.execution.registry import register_strategy
@@ -96,7 +96,7 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         buffer = self._buffer
         if buffer is None:
             return self._hold(now, CommandReason.NO_CHUNK)
-        # _sample_time, inline
+        # TimeSampledExecutor._tau with this executor's _delta, inline
         goal = self.estimator.estimate_s
         current = self._delta_now
         if goal != current:
@@ -163,23 +163,10 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
             self._add_command(now, command.target)
         return command
 
-    def _next(self, now: float) -> tuple[Target | None, CommandReason, float | None]:
-        # TimeSampledExecutor._next with its _tau as _sample_time (command inlines it all)
-        buffer = self._buffer
-        if buffer is None:
-            return None, CommandReason.NO_CHUNK, None
-        tau = self._sample_time(now)
-        if tau > buffer.last_time + TIME_TOLERANCE:
-            self._start = len(buffer)
-            return None, CommandReason.STALE_BUFFER, None
-        target, right = buffer.sample_values(tau, self._start)
-        self._start = right
-        return target, CommandReason.NEW, tau
-
-    def _sample_time(self, now: float) -> float:
-        """``now + delta``, never earlier than the last one; delta moves towards the
-        estimate at no more than ``max_delta_rate`` (TimeSampledExecutor._tau with the
-        delta step inline)."""
+    def _delta(self, now: float) -> float:
+        """Delta at *now*: moved towards the estimate at no more than ``max_delta_rate``
+        (TimeSampledExecutor's ``_tau`` and ``_next`` use it; :meth:`command` inlines all
+        three)."""
         goal = self.estimator.estimate_s
         current = self._delta_now
         if goal != current:
@@ -196,12 +183,7 @@ class AdaptiveLatencyAwareExecutor(TimeSampledExecutor):
         elif current == 0.0:  # caught up: the step is + 0.0, which only turns -0.0 into 0.0
             self._delta_now = current = current + 0.0
         self._delta_at = now
-        # a sample time never goes back, even if delta shrinks faster than time passes
-        tau = now + current
-        if tau < self._last_tau:
-            tau = self._last_tau
-        self._last_tau = tau
-        return tau
+        return current
 
     def _feedback(self, t_capture: float, pose: FloatArray, now: float) -> None:
         if type(pose) is np.ndarray and pose.ndim == 1 and pose.dtype == _FLOAT64:
