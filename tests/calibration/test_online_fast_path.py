@@ -8,20 +8,12 @@ import math
 
 import numpy as np
 import pytest
+from estimator_oracle import PARAMS, fit_bits
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from latsim.calibration.online import LagFit, OnlineEstimatorParams, OnlineLatencyEstimator
+from latsim.calibration.online import OnlineEstimatorParams, OnlineLatencyEstimator
 from latsim.errors import DataError, TimeWentBackwards
-
-PARAMS = OnlineEstimatorParams(
-    window_s=0.5,
-    update_period_s=0.05,
-    keep_s=1.0,
-    max_lag_s=0.3,
-    time_constant_step_s=0.05,
-    max_time_constant_s=0.2,
-)
 
 
 class EagerEstimator(OnlineLatencyEstimator):
@@ -30,21 +22,6 @@ class EagerEstimator(OnlineLatencyEstimator):
     def add_command(self, t_s: float, position: object) -> None:  # type: ignore[override]
         super().add_command(t_s, position)  # type: ignore[arg-type]
         self._take_commands()
-
-
-def _bits(fit: LagFit) -> tuple[object, ...]:
-    return tuple(
-        v.hex() if isinstance(v, float) else v
-        for v in (
-            fit.t_s,
-            fit.lag_s,
-            fit.relative_residual,
-            fit.path_m,
-            fit.accepted,
-            fit.reason,
-            fit.time_constant_s,
-        )
-    )
 
 
 @st.composite
@@ -91,7 +68,7 @@ def test_waiting_commands_give_the_eager_estimators_fits_bit_for_bit(
             else:
                 lazy.add_feedback_xyz(t, *p)
         assert lazy.estimate_s.hex() == eager.estimate_s.hex()
-    assert [_bits(f) for f in lazy.fits] == [_bits(f) for f in eager.fits]
+    assert [fit_bits(f) for f in lazy.fits] == [fit_bits(f) for f in eager.fits]
     lazy._take_commands()
     assert list(lazy._cmd_t) == list(eager._cmd_t)
     assert [f.tobytes() for f in lazy._cmd_f] == [f.tobytes() for f in eager._cmd_f]

@@ -1,7 +1,6 @@
-"""``OnlineLatencyEstimator.add_feedback_array`` (issue 14): ``add_feedback_xyz`` of a pose
-array's first three numbers in one call. State, fits, estimates and errors must be those of
-``add_feedback_xyz`` (``add_feedback`` of ``pose[:3]`` for an array shorter than three),
-bit for bit."""
+"""``OnlineLatencyEstimator.add_feedback_array`` (issue 14): a pose array's first three
+numbers, through ``add_feedback_xyz``. State, fits, estimates and errors must be those of the
+general ``add_feedback`` of those numbers, bit for bit, for arrays shorter than three too."""
 
 from __future__ import annotations
 
@@ -9,27 +8,12 @@ import math
 
 import numpy as np
 import pytest
+from estimator_oracle import PARAMS, fit_bits
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from latsim.calibration.online import LagFit, OnlineEstimatorParams, OnlineLatencyEstimator
+from latsim.calibration.online import OnlineLatencyEstimator
 from latsim.errors import DataError, TimeWentBackwards
-
-PARAMS = OnlineEstimatorParams(
-    window_s=0.5,
-    update_period_s=0.05,
-    keep_s=1.0,
-    max_lag_s=0.3,
-    time_constant_step_s=0.05,
-    max_time_constant_s=0.2,
-)
-
-
-def _bits(fit: LagFit) -> tuple[object, ...]:
-    return tuple(
-        v.hex() if isinstance(v, float) else v
-        for v in (fit.t_s, fit.lag_s, fit.relative_residual, fit.path_m, fit.accepted, fit.reason)
-    )
 
 
 def _outcome(call: object, *args: object) -> tuple[str, str]:
@@ -41,16 +25,13 @@ def _outcome(call: object, *args: object) -> tuple[str, str]:
 
 
 def _reference(estimator: OnlineLatencyEstimator, t: float, pose: np.ndarray) -> None:
-    values = pose[:3].tolist()
-    if len(values) == 3:
-        estimator.add_feedback_xyz(t, *values)
-    else:
-        estimator.add_feedback(t, pose[:3])
+    # the general path, with its checks and errors (a tuple: the errors name what it got)
+    estimator.add_feedback(t, tuple(pose[:3].tolist()))
 
 
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 2**16))
-def test_array_feedback_is_add_feedback_xyz_bit_for_bit(seed: int) -> None:
+def test_array_feedback_is_add_feedback_bit_for_bit(seed: int) -> None:
     fast = OnlineLatencyEstimator(0.1, PARAMS)
     slow = OnlineLatencyEstimator(0.1, PARAMS)
     rng = np.random.default_rng(seed)
@@ -75,7 +56,7 @@ def test_array_feedback_is_add_feedback_xyz_bit_for_bit(seed: int) -> None:
             _reference, slow, t_fb, pose
         )
         assert fast.estimate_s.hex() == slow.estimate_s.hex()
-    assert [_bits(f) for f in fast.fits] == [_bits(f) for f in slow.fits]
+    assert [fit_bits(f) for f in fast.fits] == [fit_bits(f) for f in slow.fits]
     assert list(fast._fb_t) == list(slow._fb_t)
     assert list(fast._fb_x) == list(slow._fb_x)
 

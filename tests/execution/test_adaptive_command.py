@@ -1,11 +1,11 @@
-"""``alae``'s ``command`` and ``on_feedback`` (issue 14): ``ExecutorBase.command`` with
-``_next`` and the estimator's feeding inlined, and the pose handed over as an array
-(``add_feedback_array``). Commands, deltas and
-every fit of the estimator must be those of the composed form they replaced, bit for bit:
-``ExecutorBase.command`` (through ``_next``) followed by ``add_command_array`` of the
-command's target, and ``ExecutorBase.on_feedback`` handing ``add_feedback_xyz`` the pose's
-first three numbers (``add_feedback`` for anything else). Workspace clipping, the float and
-the array-only projection, non-finite targets, stale buffers and wrong poses included."""
+"""``alae``'s ``command`` and ``on_feedback`` (issue 14) against their general forms, bit
+for bit: ``command`` is ``ExecutorBase.command`` with ``_next`` and the estimator's feeding
+inlined, and must give the commands, deltas and fits of ``ExecutorBase.command`` (through
+``_next``) followed by ``add_command_array`` of the command's target; ``on_feedback`` hands
+the pose over as an array (``add_feedback_array``) and must leave the state, fits and
+errors of the base's time check followed by the estimator's checked ``add_feedback``.
+Workspace clipping, the float and the array-only projection, non-finite targets, stale
+buffers and wrong poses included."""
 
 from __future__ import annotations
 
@@ -13,26 +13,16 @@ import math
 
 import numpy as np
 import pytest
+from estimator_oracle import PARAMS, fit_bits
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from latsim.calibration.online import LagFit, OnlineEstimatorParams
 from latsim.chunk import ActionChunk, FloatArray
 from latsim.errors import DataError, LatsimError, TimeWentBackwards
 from latsim.execution import AdaptiveLatencyAwareExecutor
 from latsim.execution.base import ExecutorBase
 from latsim.execution.command import Command, Workspace
 from latsim.geometry import project_pose9
-
-PARAMS = OnlineEstimatorParams(
-    window_s=0.5,
-    update_period_s=0.05,
-    keep_s=1.0,
-    max_lag_s=0.3,
-    time_constant_step_s=0.05,
-    max_time_constant_s=0.2,
-)
-_FLOAT64 = np.dtype(np.float64)
 
 
 def composed_command(executor: AdaptiveLatencyAwareExecutor, now: float) -> Command:
@@ -46,23 +36,10 @@ def composed_command(executor: AdaptiveLatencyAwareExecutor, now: float) -> Comm
 def composed_feedback(
     executor: AdaptiveLatencyAwareExecutor, t_capture: float, pose: FloatArray, now: float
 ) -> None:
-    """The former ``alae.on_feedback``: the base's time check, then ``_feedback`` as it was."""
+    """The general form of ``alae.on_feedback``: the base's time check, then the estimator's
+    checked ``add_feedback`` of the pose's first three numbers."""
     executor._advance(now, "on_feedback")
-    estimator = executor.estimator
-    if type(pose) is np.ndarray and pose.ndim == 1 and pose.dtype == _FLOAT64:
-        values = pose[:3].tolist()
-        if len(values) == 3:
-            x, y, z = values
-            estimator.add_feedback_xyz(t_capture, x, y, z)
-            return
-    estimator.add_feedback(t_capture, pose[:3])
-
-
-def _bits(fit: LagFit) -> tuple[object, ...]:
-    return tuple(
-        v.hex() if isinstance(v, float) else v
-        for v in (fit.t_s, fit.lag_s, fit.relative_residual, fit.path_m, fit.accepted, fit.reason)
-    )
+    executor.estimator.add_feedback(t_capture, pose[:3])
 
 
 def _command_bits(command: Command) -> tuple[object, ...]:
@@ -96,7 +73,7 @@ def project_arrays(target: FloatArray) -> FloatArray:
     st.sampled_from([3, 9]),
     st.sampled_from([0.0, 0.1, 0.25]),
 )
-def test_inlined_command_and_feedback_are_the_composed_ones_bit_for_bit(
+def test_command_and_feedback_are_their_general_forms_bit_for_bit(
     seed: int, projection: str, workspace: bool, dim: int, prior: float
 ) -> None:
     if projection == "pose9" and dim != 9:
@@ -133,7 +110,11 @@ def test_inlined_command_and_feedback_are_the_composed_ones_bit_for_bit(
             t_capture = now - float(rng.choice([0.004, 0.008, 0.0, 0.5]))
             a = _outcome(fast.on_feedback, t_capture, pose, now)
             b = _outcome(composed_feedback, slow, t_capture, pose, now)
-            assert a == b
+            # the same error, up to how it prints the position (a tuple or an array)
+            assert (a[0], str(a[1]).partition(", got")[0]) == (
+                b[0],
+                str(b[1]).partition(", got")[0],
+            )
         if now >= next_chunk and rng.random() < 0.5:
             actions = np.cumsum(rng.normal(size=(16, dim)) * 0.02, axis=0)
             if rng.random() < 0.1:  # interpolating between these overflows: non-finite
@@ -152,7 +133,7 @@ def test_inlined_command_and_feedback_are_the_composed_ones_bit_for_bit(
         assert _command_bits(a) == _command_bits(b)  # type: ignore[arg-type]
         assert fast.delta.hex() == slow.delta.hex()
         assert fast.estimator.estimate_s.hex() == slow.estimator.estimate_s.hex()
-    assert [_bits(f) for f in fast.estimator.fits] == [_bits(f) for f in slow.estimator.fits]
+    assert [fit_bits(f) for f in fast.estimator.fits] == [fit_bits(f) for f in slow.estimator.fits]
 
 
 def test_the_inlined_paths_raise_the_base_errors() -> None:

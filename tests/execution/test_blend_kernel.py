@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -157,6 +158,13 @@ def test_the_table_is_used_for_9d_plans_only() -> None:
     assert lae._table is None
 
 
-def test_compile_kernels_runs_the_compiled_blend() -> None:
+def test_compile_kernels_loads_the_compiled_blend(monkeypatch: pytest.MonkeyPatch) -> None:
+    # as in a fresh process (earlier tests built blending executors, which load it too)
+    monkeypatch.setattr(switching, "_blend9", switching._blend9_unloaded)
     switching.compile_kernels()
-    assert switching._blend9 is not switching._blend9_unloaded
+    from latsim.execution import _blend_kernel
+
+    assert switching._blend9 is _blend_kernel.blend9
+    table = np.zeros((4, _blend_kernel.row_width(2)))
+    _blend_kernel.write_plan(table[0], 0.0, 0.0, np.array([0.1, 0.2]), np.zeros(9), np.ones((2, 9)))
+    assert switching._blend9(table, 0, 1, 0.0, 0.2, 0.1) == (1.0,) * 9

@@ -16,8 +16,12 @@ times = st.floats(allow_nan=False)
 
 
 @given(
-    targets, st.booleans(), st.sampled_from(list(CommandReason)), times,
-    st.none() | times, st.booleans(),
+    targets,
+    st.booleans(),
+    st.sampled_from(list(CommandReason)),
+    times,
+    st.none() | times,
+    st.booleans(),
 )
 def test_make_command_equals_the_constructor(
     target: np.ndarray | None,

@@ -16,25 +16,13 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from knn_oracle import kernel_statuses, pair, same_bytes
 
 from latsim.chunk import ActionChunk
 from latsim.errors import DataError
 from latsim.policy import KNNPolicy, Observation, compile_kernels
 from latsim.policy import knn as knn_module
 from latsim.sensing import ObservationLayout
-
-
-def same_bytes(a: np.ndarray, b: np.ndarray) -> bool:
-    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
-
-
-def pair(
-    observations: np.ndarray, actions: np.ndarray, layout: ObservationLayout, k: int
-) -> tuple[KNNPolicy, KNNPolicy]:
-    fast = KNNPolicy.fit(observations, actions, layout, k=k)
-    oracle = KNNPolicy.fit(observations, actions, layout, k=k)
-    oracle._compiled_search = False
-    return fast, oracle
 
 
 def outcome(call: Callable[[], object]) -> tuple[str, object]:
@@ -65,11 +53,15 @@ def assert_same_answers(fast: KNNPolicy, oracle: KNNPolicy, vector: np.ndarray, 
 
 
 @st.composite
-def problems(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, ObservationLayout, int, int]:
+def problems(
+    draw: st.DrawFn,
+) -> tuple[np.ndarray, np.ndarray, ObservationLayout, int, int, int]:
     seed = draw(st.integers(0, 2**32 - 1))
-    sizes = draw(st.lists(st.integers(1, 40), min_size=1, max_size=4))
+    # two modalities at least, and more rows than the k + 16 candidates: the kernel's case
+    sizes = draw(st.lists(st.integers(1, 40), min_size=2, max_size=4))
     layout = ObservationLayout.of(*((f"m{i}", size) for i, size in enumerate(sizes)), anchor="m0")
-    n_rows = draw(st.integers(1, 30) | st.integers(31, 150))
+    k = draw(st.integers(1, 8))
+    n_rows = draw(st.integers(k + 17, 40) | st.integers(41, 150))
     rng = np.random.default_rng(seed)
     n_distinct = draw(st.integers(1, max(1, n_rows)))
     values = draw(st.sampled_from(["few integers", "normal", "wide magnitudes"]))
@@ -85,17 +77,17 @@ def problems(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, ObservationLayout
     if draw(st.booleans()):  # constant dimensions: embedded as a plain shift
         columns = rng.integers(0, layout.dim, size=max(1, layout.dim // 4))
         observations[:, columns] = draw(st.sampled_from([0.0, -0.0, 3.0, 1e200, 1e-300]))
-    k = draw(st.integers(1, min(n_rows, 8)))
     steps = draw(st.integers(2, 12))
-    return observations, rng.normal(size=(n_rows, 3, 2)), layout, k, seed + steps
+    return observations, rng.normal(size=(n_rows, 3, 2)), layout, k, seed, steps
 
 
 @settings(max_examples=150, deadline=None)
 @given(problems(), st.data())
 def test_compiled_queries_answer_as_the_numpy_path(
-    problem: tuple[np.ndarray, np.ndarray, ObservationLayout, int, int], data: st.DataObject
+    problem: tuple[np.ndarray, np.ndarray, ObservationLayout, int, int, int],
+    data: st.DataObject,
 ) -> None:
-    observations, actions, layout, k, seed = problem
+    observations, actions, layout, k, seed, steps = problem
     rng = np.random.default_rng(seed)
     if data.draw(st.booleans()):  # chunks with signed zeros and subnormals in them
         actions[rng.random(actions.shape) < 0.3] = -0.0
@@ -104,10 +96,16 @@ def test_compiled_queries_answer_as_the_numpy_path(
     block = fast._block if fast._block is not None else slice(0, 0)
     n_rows = len(observations)
     image = observations[rng.integers(n_rows)][block].copy()
-    for step in range(seed % 12 + 2):
-        kind = data.draw(
-            st.sampled_from(
-                ["same", "new block", "training row", "far", "tiny", "huge", "zero", "-0.0"]
+    statuses_seen: list[int] = []
+    for step in range(steps):
+        # the first step keeps a training row's (finite) block: the kernel answers it
+        kind = (
+            "same"
+            if step == 0
+            else data.draw(
+                st.sampled_from(
+                    ["same", "new block", "training row", "far", "tiny", "huge", "zero", "-0.0"]
+                )
             )
         )
         row = observations[rng.integers(n_rows)]
@@ -128,9 +126,14 @@ def test_compiled_queries_answer_as_the_numpy_path(
             image = query[block].copy()
         elif kind == "-0.0":  # other bits, the same values: the block still repeats
             image = np.where(image == 0.0, -image, image)
-        for repeat in range(2):  # the second query with this block takes the compiled path
-            query[block] = image
-            assert_same_answers(fast, oracle, query, 0.1 * step + 0.6 * repeat)
+        # a new block value: the first query records it, the second sums its base, the
+        # third is the kernel's at the latest
+        with kernel_statuses() as statuses:
+            for repeat in range(3):
+                query[block] = image
+                assert_same_answers(fast, oracle, query, 0.1 * step + 0.6 * repeat)
+        statuses_seen += statuses
+    assert statuses_seen  # the compiled query really ran
 
 
 @settings(max_examples=40, deadline=None)
@@ -164,21 +167,9 @@ def test_rows_at_one_distance_rank_every_row_as_the_numpy_path() -> None:
         observations, np.random.default_rng(1).normal(size=(n_rows, 2, 2)), layout, 3
     )
     kernel = knn_module._kernel()
-    statuses: list[int] = []
-    original = kernel.predict_repeated_block
-
-    def spy(*args: object) -> int:
-        status = int(original(*args))
-        statuses.append(status)
-        return status
-
-    kernel_module = pytest.MonkeyPatch()
-    kernel_module.setattr(kernel, "predict_repeated_block", spy)
-    try:
+    with kernel_statuses() as statuses:
         for step in range(3):
             assert_same_answers(fast, oracle, np.zeros(5), 0.6 + step)
-    finally:
-        kernel_module.undo()
     assert kernel.TIE in statuses
 
 
@@ -213,20 +204,23 @@ def test_a_non_finite_or_misshapen_vector_still_raises_the_numpy_path_s_error() 
     rng = np.random.default_rng(5)
     layout = ObservationLayout.of(("pose", 3), ("image", 30))
     observations = rng.normal(size=(60, layout.dim))
-    fast, _ = pair(observations, rng.normal(size=(60, 2, 3)), layout, 5)
+    fast, oracle = pair(observations, rng.normal(size=(60, 2, 3)), layout, 5)
     query = observations[0].copy()
     query[3:] = 0.0
-    fast.neighbours(query)
-    fast.neighbours(query)
+    for policy in (fast, oracle):
+        policy.neighbours(query)
+        policy.neighbours(query)
     bad = query.copy()
     bad[1] = np.nan
-    with pytest.raises(Exception, match="must be finite"):
-        fast.neighbours(bad)
-    with pytest.raises(Exception, match="must have shape"):
-        fast.neighbours(query[:-1])
+    for vector in (bad, query[:-1]):
+        got = outcome(lambda v=vector: fast.neighbours(v))  # type: ignore[misc]
+        assert got[0] == "error"
+        assert got == outcome(lambda v=vector: oracle.neighbours(v))  # type: ignore[misc]
     # a strided view is made contiguous for the kernel
     wide = np.repeat(query, 2)[::2]
-    assert same_bytes(fast.neighbours(wide), fast.neighbours(query))
+    with kernel_statuses() as statuses:
+        assert same_bytes(fast.neighbours(wide), oracle.neighbours(query))
+    assert statuses == [knn_module._kernel().DONE]
 
 
 def gamma(m: int) -> float:

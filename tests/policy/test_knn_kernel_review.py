@@ -6,8 +6,8 @@ from __future__ import annotations
 import copy
 
 import numpy as np
+from knn_oracle import pair
 
-from latsim.policy import KNNPolicy
 from latsim.sensing import ObservationLayout
 
 
@@ -22,10 +22,8 @@ def test_a_shallow_copy_s_kernel_answers_as_the_numpy_path_after_the_original_mo
     observations = rng.normal(size=(200, 43))
     observations[:, 3:] = rng.normal(size=40)  # one training image, as without camera
     actions = rng.normal(size=(200, 3, 2))
-    original = KNNPolicy.fit(observations, actions, layout, k=5)
+    original, oracle = pair(observations, actions, layout, 5)
     duplicate = copy.copy(original)
-    oracle = KNNPolicy.fit(observations, actions, layout, k=5)
-    oracle._compiled_search = False
     huge = observations[0].copy()
     huge[3:] = 1e8 * rng.normal(size=40)
     small = observations[0].copy()
@@ -45,19 +43,18 @@ def test_a_shallow_copy_s_kernel_answers_as_the_numpy_path_after_the_original_mo
     assert [fast for fast, _ in answers] == [slow for _, slow in answers]
 
 
-def test_the_compiled_mean_of_one_number_chunks_is_numpy_s_for_k_of_8_or_more() -> None:
+def test_one_number_chunks_are_averaged_as_numpy_does_for_k_of_8_or_more() -> None:
     # Chunks of shape (Tp, d) = (1, 1): numpy's add.reduce over the k neighbours then runs
     # along one contiguous axis, i.e. pairwise_sum with eight accumulators once k >= 8; the
-    # kernel adds the k chunks in order from 0 (right only while Tp * d > 1 or k < 8).
+    # kernel adds the k chunks in order from 0 (right only while Tp * d > 1 or k < 8), so
+    # the policy averages such chunks with numpy.
     from latsim.policy import Observation
 
     rng = np.random.default_rng(3)
     layout = ObservationLayout.of(("a", 3), ("img", 40), anchor="a")
     observations = rng.normal(size=(120, 43))
     actions = rng.normal(size=(120, 1, 1)) * 10.0 ** rng.uniform(-5, 5, size=(120, 1, 1))
-    fast = KNNPolicy.fit(observations, actions, layout, k=9)
-    oracle = KNNPolicy.fit(observations, actions, layout, k=9)
-    oracle._compiled_search = False
+    fast, oracle = pair(observations, actions, layout, 9)
     anchor = np.zeros(1)
     vector = observations[0].copy()
     fast_bytes, oracle_bytes = [], []
